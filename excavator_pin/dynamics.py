@@ -44,9 +44,13 @@ import numpy as np
 import pinocchio as pin
 
 from .closure import _check_qa, close_loops
-from .errors import ExcavatorPinError
+from .errors import ExcavatorPinError, LoopClosureError
 from .hydraulics import actuator_power, cylinder_pressures, pump_flows, swing_pressure, total_power
 from .model import ExcavatorModel, planar_configuration
+from .planar import closure_series, forward, loop_residuals, planar_mechanism, point_jacobians, tip_hessian_terms
+
+#: Loop gap (m) above which the closed-form configuration is polished by Newton's method.
+_GAP = 1e-12
 
 __all__ = [
     "DynamicsResult",
@@ -212,24 +216,10 @@ class _Engine:
         self.current_payload = 0.0
         self.A = model.idx_a
         self.P = model.idx_p
-        self.axes = list(model.plane_axes)
         self.nl = len(model.loops)
         # frames: loop points a (nl), loop points b (nl), then the tip
         self.frames = [lp.frame_a for lp in model.loops] + [lp.frame_b for lp in model.loops] + [model.tip_frame]
-        self.swing_idx = int(model.idx_a[0])
-        # support of each frame (joints moving it) and strict ancestry between joints, by v index,
-        # for frame Jacobians and Hessian contractions computed from the world joint Jacobians
-        idx_v = {j: pm.joints[j].idx_v for j in range(1, pm.njoints)}
-        self.support = np.zeros((len(self.frames), pm.nv))
-        for f_i, f in enumerate(self.frames):
-            for j in pm.supports[pm.frames[f].parentJoint]:
-                if j > 0:
-                    self.support[f_i, idx_v[j]] = 1.0
-        self.ancestor = np.zeros((pm.nv, pm.nv))  # [k, i] = 1 if joint k is a strict ancestor of joint i
-        for j in range(1, pm.njoints):
-            for a in pm.supports[j]:
-                if 0 < a != j:
-                    self.ancestor[idx_v[a], idx_v[j]] = 1.0
+        self.mech = planar_mechanism(pm, model.plane_frame, self.frames, model.idx_a, model.idx_p, self.nl)
         self.nv, self.na, self.nc = model.nv, model.na, model.nc
         # bucket angle phi = theta + alpha + beta = angle_row @ q
         self.angle_row = np.zeros(self.nv)
@@ -313,8 +303,13 @@ def inverse_dynamics_trajectory(
     qa = _as_2d(qa, n, eng.na, "qa")
     dqa = _as_2d(dqa, n, eng.na, "dqa")
     ddqa = _as_2d(ddqa, n, eng.na, "ddqa")
-    for k in range(n):
-        _check_qa(model, qa[k])
+    outside = np.flatnonzero(np.any((qa < model.qa_lower - 1e-9) | (qa > model.qa_upper + 1e-9), axis=1))
+    if outside.size:
+        k = int(outside[0])
+        try:
+            _check_qa(model, qa[k])
+        except LoopClosureError as e:
+            raise LoopClosureError(f"sample {k}: {e}" if n > 1 else str(e)) from None
     payload_fn = payload if callable(payload) else None
     force_fn = tip_force if callable(tip_force) else None
     if payload is None or payload_fn is not None:
@@ -366,167 +361,6 @@ def inverse_dynamics(
     return traj.sample(0)
 
 
-def _kinematics_sample(eng: _Engine, q: np.ndarray, JW: np.ndarray, pos: np.ndarray, R: np.ndarray) -> None:
-    """World joint Jacobians (6, nv), frame positions and the plane rotation at q."""
-    pm, d = eng.pm, eng.data
-    pin.computeJointJacobians(pm, d, q)
-    pin.updateFramePlacements(pm, d)
-    JW[:] = d.J
-    for i, f in enumerate(eng.frames):
-        pos[i] = d.oMf[f].translation
-    R[:] = d.oMf[eng.model.plane_frame].rotation
-
-
-def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product of 3-vectors stored along axis -2 (e.g. (..., 3, nv) column stacks), broadcasting."""
-    a0, a1, a2 = a[..., 0, :], a[..., 1, :], a[..., 2, :]
-    b0, b1, b2 = b[..., 0, :], b[..., 1, :], b[..., 2, :]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-2)
-
-
-def _frame_jacobians(eng: _Engine, JW: np.ndarray, Pos: np.ndarray) -> np.ndarray:
-    """LOCAL_WORLD_ALIGNED frame Jacobians (N, nf, 6, nv) of the points Pos from world joint Jacobians.
-
-    Column i of a point p's linear Jacobian is ``v_i + w_i x p`` for the joints i
-    that move it (``data.J`` holds the world motion axes S_i = (v_i, w_i)).
-    """
-    v, w = JW[:, None, :3, :], JW[:, None, 3:, :]
-    lin = v + _cross_rows(w, Pos[:, :, :, None])
-    mask = eng.support[None, :, None, :]
-    return np.concatenate([lin * mask, np.broadcast_to(w, lin.shape) * mask], axis=2)
-
-
-def _hessian_times(
-    eng: _Engine, JW: np.ndarray, Pos: np.ndarray, Jlin: np.ndarray, X: np.ndarray, frames, angular: bool = False
-):
-    """Frame kinematic Hessians contracted with directions: sum_k H_f[:, i, k] X[m, k].
-
-    With S_k the world motion axes, dS_i/dq_k = S_k x S_i (motion cross product)
-    for k a strict ancestor of i, and dp/dq_k = J_p[:, k], so for each direction
-    x, with (v_x, w_x) = sum over strict ancestors k of i of x_k S_k:
-    linear ``(w_x x v_i + v_x x w_i) + (w_x x w_i) x p + w_i x (J_p x)``,
-    angular ``w_x x w_i``, for the joints i that move the frame.
-
-    Args:
-        JW: (N, 6, nv) world joint Jacobians; Pos: (N, nf, 3) frame positions;
-        Jlin: (N, nf, 3, nv) their linear Jacobians; X: (N, m, nv) directions;
-        frames: indices into the engine's frames.
-
-    Returns:
-        lin (N, m, F, 3, nv) ``[n, m, f, a, i]``, and with ``angular`` also ang
-        of the same shape.
-    """
-    v, w = JW[:, :3], JW[:, 3:]
-    AX = (JW[:, None] * X[:, :, None, :]) @ eng.ancestor  # (N, m, 6, nv): sum over ancestors k of x_k S_k
-    vx, wx = AX[:, :, :3], AX[:, :, 3:]
-    c_ang = _cross_rows(wx, w[:, None])  # (N, m, 3, nv)
-    c_lin = _cross_rows(wx, v[:, None]) + _cross_rows(vx, w[:, None])
-    P = Pos[:, frames]  # (N, F, 3)
-    JpX = np.moveaxis(Jlin[:, frames] @ np.swapaxes(X, 1, 2)[:, None], 3, 1)  # (N, m, F, 3)
-    lin = (
-        c_lin[:, :, None]
-        + _cross_rows(c_ang[:, :, None], P[:, None, :, :, None])
-        + _cross_rows(w[:, None, None], JpX[..., None])
-    )
-    mask = eng.support[frames][None, None, :, None, :]
-    if not angular:
-        return lin * mask
-    return lin * mask, np.broadcast_to(c_ang[:, :, None], lin.shape) * mask
-
-
-def _plane(Rt: np.ndarray, X: np.ndarray, ax: list[int]) -> np.ndarray:
-    """Express world vectors X (N, F, 3, ...) in upper-structure axes, keeping rows ``ax``."""
-    N, F, rest = X.shape[0], X.shape[1], X.shape[3:]
-    Y = np.moveaxis(X, 2, 1).reshape(N, 3, -1)
-    Z = (Rt[:, ax, :] @ Y).reshape(N, len(ax), F, *rest)
-    return np.moveaxis(Z, 1, 2)
-
-
-def _mcross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Spatial motion cross product along axis -2 ([linear; angular] rows): a x b."""
-    al, aa = a[..., :3, :], a[..., 3:, :]
-    bl, ba = b[..., :3, :], b[..., 3:, :]
-    return np.concatenate([_cross_rows(aa, bl) + _cross_rows(al, ba), _cross_rows(aa, ba)], axis=-2)
-
-
-def _bias_accelerations(eng: _Engine, JW: np.ndarray, V: np.ndarray, Pos: np.ndarray, frames) -> dict:
-    """Classical accelerations of frame points at zero joint acceleration (Jdot v), from joint axes.
-
-    With the world motion axes S_i (``data.J``), the axis of joint i moves with its
-    parent: dS_i/dt = V_<i x S_i, V_<i = sum over strict ancestors of v_k S_k. A
-    body's bias acceleration is A = sum_i v_i (V_<i x S_i), its velocity
-    Vb = sum_i v_i S_i = (v_O, w), and a point p has ``a_p = A_lin + A_ang x p +
-    w x (v_O + w x p)``. Returns the pieces the derivative needs too.
-    """
-    mask = eng.support[frames]
-    Vprev = (JW * V[:, None, :]) @ eng.ancestor  # (N, 6, nv)
-    Z = _mcross(Vprev, JW)
-    Ab = np.swapaxes((Z * V[:, None, :]) @ mask.T, 1, 2)  # (N, F, 6)
-    Vb = np.swapaxes((JW * V[:, None, :]) @ mask.T, 1, 2)
-    P = Pos[:, frames]
-    om = Vb[..., 3:]
-    pdot = Vb[..., :3] + np.cross(om, P)
-    acc = Ab[..., :3] + np.cross(Ab[..., 3:], P) + np.cross(om, pdot)
-    return {"acc": acc, "Vprev": Vprev, "Ab": Ab, "om": om, "pdot": pdot, "P": P, "mask": mask}
-
-
-def _bias_derivative(eng: _Engine, JW: np.ndarray, V: np.ndarray, X: np.ndarray, b: dict) -> np.ndarray:
-    """Directional derivatives of the bias accelerations along joint displacements X (N, m, nv).
-
-    delta S_i = X_<i x S_i; the velocities, bias accelerations and the point move
-    accordingly (see :func:`_bias_accelerations`). Returns (N, m, F, 3).
-    """
-    S = JW[:, None]
-    Xprev = (S * X[:, :, None, :]) @ eng.ancestor  # (N, m, 6, nv)
-    Y = _mcross(Xprev, S)
-    Wprev = (Y * V[:, None, None, :]) @ eng.ancestor
-    dZ = _mcross(Wprev, S) + _mcross(b["Vprev"][:, None], Y)
-    mT = b["mask"].T
-    dA = np.swapaxes((dZ * V[:, None, None, :]) @ mT, 2, 3)  # (N, m, F, 6)
-    dV = np.swapaxes((Y * V[:, None, None, :]) @ mT, 2, 3)
-    XS = np.swapaxes((S * X[:, :, None, :]) @ mT, 2, 3)
-    P, om, pdot, Ab = b["P"][:, None], b["om"][:, None], b["pdot"][:, None], b["Ab"][:, None]
-    dp = XS[..., :3] + np.cross(XS[..., 3:], P)
-    dom = dV[..., 3:]
-    return (
-        dA[..., :3]
-        + np.cross(dA[..., 3:], P)
-        + np.cross(Ab[..., 3:], dp)
-        + np.cross(dom, pdot)
-        + np.cross(om, dV[..., :3] + np.cross(dom, P) + np.cross(om, dp))
-    )
-
-
-def _weighted_hessian_times(
-    eng: _Engine, JW: np.ndarray, Pos: np.ndarray, Jlin: np.ndarray, X: np.ndarray, Fw: np.ndarray, frames
-) -> np.ndarray:
-    """sum_f Fw_f . (H_f X): frame Hessians weighted by world forces, contracted with directions.
-
-    The same terms as :func:`_hessian_times`, with the sum over frames and the dot
-    product taken first (``F . (a x b) = a . (b x F)``), so no (frames x 3 x nv)
-    tensor per direction is formed.
-
-    Args:
-        Fw: (N, F, 3) world forces on the frames' points.
-
-    Returns:
-        (N, nv, m): ``[n, i, j] = sum_f sum_k Fw_f . H_f[:, i, k] X[j, k]``.
-    """
-    v, w = JW[:, :3], JW[:, 3:]
-    AX = (JW[:, None] * X[:, :, None, :]) @ eng.ancestor
-    vx, wx = AX[:, :, :3], AX[:, :, 3:]
-    c_ang = _cross_rows(wx, w[:, None])  # (N, m, 3, nv)
-    c_lin = _cross_rows(wx, v[:, None]) + _cross_rows(vx, w[:, None])
-    mask = eng.support[frames]  # (F, nv)
-    P = Pos[:, frames]
-    F1 = np.swapaxes(Fw, 1, 2) @ mask  # (N, 3, nv): sum over frames moved by joint i
-    F2 = np.swapaxes(np.cross(P, Fw, axis=2), 1, 2) @ mask
-    JpX = np.moveaxis(Jlin[:, frames] @ np.swapaxes(X, 1, 2)[:, None], 3, 1)  # (N, m, F, 3)
-    F3 = np.swapaxes(np.cross(JpX, Fw[:, None], axis=3), 2, 3) @ mask  # (N, m, 3, nv)
-    out = (c_lin * F1[:, None]).sum(axis=2) + (c_ang * F2[:, None]).sum(axis=2) + (w[:, None] * F3).sum(axis=2)
-    return np.swapaxes(out, 1, 2)
-
-
 def _batch(
     eng: _Engine,
     QA: np.ndarray,
@@ -538,31 +372,30 @@ def _batch(
     force_fn: ForceFunction | None,
     deriv: bool,
 ) -> DynamicsTrajectory:
-    model = eng.model
+    model, mech = eng.model, eng.mech
     N, nv, na, nc, nl = QA.shape[0], eng.nv, eng.na, eng.nc, eng.nl
-    A, P, ax = eng.A, eng.P, eng.axes
-    nf = len(eng.frames)
+    A, P = eng.A, eng.P
     # ---- state completion -----------------------------------------------------
     Q = planar_configuration(model, QA).reshape(N, nv)
-    JW, Pos, R = np.empty((N, 6, nv)), np.empty((N, nf, 3)), np.empty((N, 3, 3))
-    for k in range(N):
-        _kinematics_sample(eng, Q[k], JW[k], Pos[k], R[k])
-    Rt = R.transpose(0, 2, 1)
-    gap = _plane(Rt, (Pos[:, :nl] - Pos[:, nl : 2 * nl])[..., None], ax)[..., 0]
-    for k in np.flatnonzero(np.max(np.abs(gap), axis=(1, 2)) > 1e-12):
-        Q[k] = close_loops(model, QA[k], Q[k])  # Newton polish (rarely needed)
-        _kinematics_sample(eng, Q[k], JW[k], Pos[k], R[k])
-        Rt[k] = R[k].T
-    Jall = _frame_jacobians(eng, JW, Pos)
-    Jlin = _plane(Rt, Jall[:, :, :3], ax)  # (N, nf, 2, nv) in upper-structure axes
-    Jc = (Jlin[:, :nl] - Jlin[:, nl : 2 * nl]).reshape(N, nc, nv)
-    J_tip = Jlin[:, 2 * nl]  # (N, 2, nv)
-    tip = (Rt @ Pos[:, 2 * nl, :, None])[:, ax, 0]
+    kin = forward(mech, Q[None])
+    gap = loop_residuals(mech, kin["points"])[:, 0]  # (nc, N)
+    polish = np.flatnonzero(np.max(np.abs(gap), axis=0) > _GAP)
+    if polish.size:
+        for k in polish:
+            Q[k] = close_loops(model, QA[k], Q[k])  # Newton polish (rarely needed)
+        kin = forward(mech, Q[None])
+    Jall = point_jacobians(mech, kin)  # (N, nf, 2, nv) in upper-structure axes
+    Jc = (Jall[:, :nl] - Jall[:, nl : 2 * nl]).reshape(N, nc, nv)
+    J_tip = Jall[:, 2 * nl]  # (N, 2, nv)
+    tip = kin["points"][2 * nl, :, 0].T
     Jp_inv = np.linalg.inv(Jc[:, :, P])
     Phi = np.zeros((N, nv, na))
     Phi[:, A, np.arange(na)] = 1.0
     Phi[:, P] = -Jp_inv @ Jc[:, :, A]
+    G = closure_series(mech, Q, Phi, Jp_inv, 3 if deriv else 2)  # d^k q / d qa_j^k, k = 2 (, 3)
     V = (Phi @ DQA[:, :, None])[..., 0]
+    # q_ddot = Phi qa_ddot + Phi_dot qa_dot, and Phi_dot qa_dot = sum_j g''_j qa_dot_j^2
+    Acc = (Phi @ DDQA[:, :, None] + G[0] @ (DQA**2)[:, :, None])[..., 0]
     c = eng.angle_row
     phi = Q @ c
     phi -= 2 * np.pi * np.round(phi / (2 * np.pi))
@@ -578,26 +411,23 @@ def _batch(
         df_ds = np.asarray(df_ds, dtype=float).reshape(N, 2, 6)
         if not np.all(np.isfinite(force)) or not np.all(np.isfinite(df_ds)):
             raise ExcavatorPinError("the tip-force function returned a non-finite force or derivative")
-    # drift gamma = Jc_dot v from classical accelerations at zero tree acceleration
-    loop_frames = list(range(2 * nl))
-    bias = _bias_accelerations(eng, JW, V, Pos, loop_frames)
-    acc = bias["acc"]
-    gamma = _plane(Rt, (acc[:, :nl] - acc[:, nl:])[..., None], ax)[..., 0].reshape(N, nc)
-    Acc = (Phi @ DDQA[:, :, None])[..., 0]
-    Acc[:, P] -= (Jp_inv @ gamma[:, :, None])[..., 0]
     # ---- tree inverse dynamics ---------------------------------------------------
     TR = np.empty((N, nv))
+    dm, dd = eng.dyn_model, eng.dyn_data
     if deriv:
         DTQ, DTV, MM, UNIT = (np.empty((N, nv, nv)), np.empty((N, nv, nv)), np.empty((N, nv, nv)), np.empty((N, nv)))
-    for k in range(N):
-        eng.set_payload(float(mass[k]))
-        TR[k] = pin.rnea(eng.dyn_model, eng.dyn_data, Q[k], V[k], Acc[k])
-        if deriv:
-            dq_, dv_, M_ = pin.computeRNEADerivatives(eng.dyn_model, eng.dyn_data, Q[k], V[k], Acc[k])
-            DTQ[k], DTV[k], MM[k] = dq_, dv_, M_
+        for k in range(N):
+            eng.set_payload(float(mass[k]))
+            DTQ[k], DTV[k], MM[k] = pin.computeRNEADerivatives(dm, dd, Q[k], V[k], Acc[k])
+            TR[k] = dd.tau  # computeRNEADerivatives also runs the RNEA
             UNIT[k] = pin.rnea(eng.unit_model, eng.unit_data, Q[k], V[k], Acc[k])
+    else:
+        for k in range(N):
+            eng.set_payload(float(mass[k]))
+            TR[k] = pin.rnea(dm, dd, Q[k], V[k], Acc[k])
     tau_tree = TR - (np.swapaxes(J_tip, 1, 2) @ force[:, :, None])[..., 0]
-    tau_a = (np.swapaxes(Phi, 1, 2) @ tau_tree[:, :, None])[..., 0]
+    PhiT = Phi.transpose(0, 2, 1)
+    tau_a = (PhiT @ tau_tree[:, :, None])[..., 0]
     lam = (np.swapaxes(Jp_inv, 1, 2) @ tau_tree[:, P, None])[..., 0]
     p_head, p_rod = cylinder_pressures(model, tau_a[:, 1:])
     res = DynamicsTrajectory(
@@ -624,58 +454,28 @@ def _batch(
         return res
 
     # ---- analytic derivatives -------------------------------------------------------
+    # (the loops decouple per actuator, so q's second and third derivatives mix no actuators)
     MM = np.triu(MM) + np.transpose(np.triu(MM, 1), (0, 2, 1))
-    # Hessian contractions from the joint Jacobians (never the full tensor)
-    PhiT = Phi.transpose(0, 2, 1)
-    HVl = _hessian_times(eng, JW, Pos, Jall[:, :, :3], V[:, None, :], loop_frames)[:, 0]  # (N, 2nl, 3, nv)
-    # Ka Phi: d(classical acceleration of each pin point)/dq along Phi at fixed (v, a):
-    # sum_i H[:, i, k] a_i (= sum_i H[:, k, i] a_i by symmetry) plus the bias term's derivative
-    HA = _hessian_times(eng, JW, Pos, Jall[:, :, :3], Acc[:, None, :], loop_frames)[:, 0]
-    dacc = np.moveaxis(HA @ Phi[:, None], 3, 1) + _bias_derivative(eng, JW, V, PhiT, bias)  # (N, na, 2nl, 3)
-    KaPhi = np.moveaxis(_plane(Rt, np.moveaxis(dacc[:, :, :nl] - dacc[:, :, nl:], 1, 3), ax), 3, 1)
-    KaPhi = KaPhi.reshape(N, na, nc).transpose(0, 2, 1)
-    # Kv[r, k] = sum_i Hg[r, i, k] v_i (Hg is symmetric in i, k)
-    Kv = _plane(Rt, HVl[:, :nl] - HVl[:, nl : 2 * nl], ax).reshape(N, nc, nv)
-    Kg = 2.0 * Kv
-    # H_lambda Phi, with lambda as world forces on the a points (+) and b points (-)
-    Rax = R[:, :, ax]  # (N, 3, 2): plane axes in world coordinates
-    lam_w = np.swapaxes(Rax @ np.swapaxes(lam.reshape(N, nl, len(ax)), 1, 2), 1, 2)
-    Lw = np.concatenate([lam_w, -lam_w], axis=1)
-    H_lam_Phi = _weighted_hessian_times(eng, JW, Pos, Jall[:, :, :3], PhiT, Lw, loop_frames)
-    # tip: its arm-plane position does not depend on the swing angle, so drop the
-    # swing row and column of its Hessian
-    sw = eng.swing_idx
-    Phi_ns = Phi.copy()
-    Phi_ns[:, sw] = 0.0
-    tip = [2 * nl]
-    f_w = (Rax @ force[:, :, None])[..., 0]
-    H_f_Phi = _weighted_hessian_times(eng, JW, Pos, Jall[:, :, :3], Phi_ns.transpose(0, 2, 1), f_w[:, None], tip)
-    H_f_Phi[:, sw] = 0.0
-    V_ns = V.copy()
-    V_ns[:, sw] = 0.0
-    # d(tip velocity in the arm plane)/dqa at fixed v: sum_i,k Hu[r, i, k] v_i Phi[k, j]; by the
-    # symmetry of the position Hessian that is (sum_i H[:, k, i] v_i) Phi[k, j]
-    HVt = _hessian_times(eng, JW, Pos, Jall[:, :, :3], V_ns[:, None, :], tip)[:, 0, 0]  # (N, 3, nv)
-    HVt[:, :, sw] = 0.0
-    tipdot_q = (Rt[:, ax] @ HVt) @ Phi_ns
-    dv_q = np.zeros((N, nv, na))  # dv/dqa at fixed qa_dot
-    dv_q[:, P] = -Jp_inv @ (Kv @ Phi)
-    da_q = np.zeros((N, nv, na))
-    da_q[:, P] = -Jp_inv @ (KaPhi + Kg @ dv_q)
-    da_v = np.zeros((N, nv, na))
-    da_v[:, P] = -Jp_inv @ (Kg @ Phi)
-    DQ = PhiT @ (DTQ @ Phi - H_f_Phi - H_lam_Phi + DTV @ dv_q + MM @ da_q)
+    G2, G3 = G
+    dv_q = G2 * DQA[:, None, :]  # dv/dqa at fixed qa_dot: column j = g''_j qa_dot_j
+    da_q = G2 * DDQA[:, None, :] + G3 * (DQA**2)[:, None, :]
+    da_v = 2.0 * dv_q
+    Hf, HV = tip_hessian_terms(mech, kin, force, V)
+    DQ = PhiT @ ((DTQ - Hf) @ Phi + DTV @ dv_q + MM @ da_q)
+    # d(Phi^T)/dqa_j tau_tree: only column j of Phi depends on qa_j
+    ar = np.arange(na)
+    DQ[:, ar, ar] += np.einsum("npj,np->nj", G2, tau_tree)
     DV = PhiT @ (DTV @ Phi + MM @ da_v)
     DA = PhiT @ MM @ Phi
-    DM = (np.swapaxes(Phi, 1, 2) @ UNIT[:, :, None])[..., 0]
+    DM = (PhiT @ UNIT[:, :, None])[..., 0]
     DF = -(PhiT @ J_tip.transpose(0, 2, 1))
     DSQ = np.zeros((N, 6, na))
     DSV = np.zeros((N, 6, na))
     DSQ[:, 0:2] = J_tip @ Phi
     DSQ[:, 2] = c @ Phi
-    DSQ[:, 3:5] = tipdot_q + J_tip @ dv_q
+    DSQ[:, 3:5] = HV @ Phi + J_tip @ dv_q
     DSQ[:, 5] = c @ dv_q
-    DSV[:, 3:5] = J_tip @ Phi
+    DSV[:, 3:5] = DSQ[:, 0:2]
     DSV[:, 5] = DSQ[:, 2]
     # chain rule through a state-dependent payload and soil force
     if dm_dphi is not None:

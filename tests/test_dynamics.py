@@ -244,32 +244,3 @@ def test_bad_inputs(model):
         inverse_dynamics(model, model.qa_mid, np.zeros(4), np.zeros(4), tip_force=[np.nan, 0.0])
     with pytest.raises(ep.LoopClosureError):
         inverse_dynamics(model, model.qa_upper + 0.1, np.zeros(4), np.zeros(4))
-
-
-def test_hessian_contractions_match_pinocchio(model, rng):
-    """The Hessian contractions built from data.J equal Pinocchio's frame kinematic Hessians."""
-    from excavator_pin.dynamics import _engine, _frame_jacobians, _hessian_times, _kinematics_sample
-
-    eng = _engine(model)
-    qa = _inner_qa(model, rng, 3)
-    Q = np.array([ep.close_loops(model, a) for a in qa])
-    N, nf, nv = len(Q), len(eng.frames), model.nv
-    JW, Pos, R = np.empty((N, 6, nv)), np.empty((N, nf, 3)), np.empty((N, 3, 3))
-    for k in range(N):
-        _kinematics_sample(eng, Q[k], JW[k], Pos[k], R[k])
-    J = _frame_jacobians(eng, JW, Pos)
-    X = rng.normal(size=(N, 2, nv))
-    lin, ang = _hessian_times(eng, JW, Pos, J[:, :, :3], X, list(range(nf)), True)
-    for k in range(N):
-        for f_i, f in enumerate(eng.frames):
-            np.testing.assert_allclose(
-                J[k, f_i],
-                pin.computeFrameJacobian(
-                    model.pin_model, model.pin_model.createData(), Q[k], f, pin.LOCAL_WORLD_ALIGNED
-                ),
-                atol=1e-12,
-            )
-            H = ep.frame_kinematic_hessian(model, Q[k], f)  # (6, nv, nv), H[a, i, kk] = dJ[a, i]/dq_kk
-            ref = np.einsum("aik,mk->mai", H, X[k])
-            np.testing.assert_allclose(lin[k, :, f_i], ref[:, :3], atol=1e-9)
-            np.testing.assert_allclose(ang[k, :, f_i], ref[:, 3:], atol=1e-9)
