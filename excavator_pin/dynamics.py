@@ -22,15 +22,21 @@ Tip force (paper eq. 11): ``f_s = (f_x, f_z)`` (N) in the arm plane
 (upper-structure axes), the force the soil exerts on the bucket at the tip;
 ``J_s`` is the tip's linear Jacobian in those axes.
 
-Derivatives follow ``shared/notes/closed-chain-derivatives.md``: Pinocchio's
-``computeRNEADerivatives``, the kinematic Hessians of the loop pins and the tip
-(only ever contracted with a direction, built from the world joint Jacobians
-``data.J`` by the motion cross product; checked against Pinocchio's
-``getFrameKinematicHessian`` in the tests), and the drift term Jc_dot v and its
-q-derivative (the third-order term) from the same joint axes (bias
-accelerations, checked against Pinocchio's classical frame accelerations),
-pushed through the loop equations by the implicit-function theorem, including
-the ``d(Phi^T) tau_tree = -Phi^T H_lambda dq`` term.
+Derivatives follow ``shared/notes/closed-chain-derivatives.md``, specialised to
+the planar mechanism of :mod:`excavator_pin.planar`: Pinocchio's
+``computeRNEADerivatives`` for the tree, and the loop closure as Taylor series
+in each stroke. Because the loops decouple per actuator (each passive joint is a
+function ``g_p`` of one stroke; checked when the engine is built), with
+``u = qa_dot``, ``w = qa_ddot`` and ``g1, g2, g3`` the first three derivatives
+of the closed configuration along stroke j (``g1_j`` = column j of Phi)::
+
+    v = Phi u,   a = Phi w + sum_j g2_j u_j^2
+    dv/dqa_j = g2_j u_j,   da/dqa_j = g2_j w_j + g3_j u_j^2,   da/du_j = 2 g2_j u_j
+    d tau_a/dqa_j = Phi^T (dtau_tree/dq g1_j + dtau_tree/dv dv/dqa_j + M da/dqa_j)
+                    + e_j (g2_j . tau_tree)            (the d Phi^T / dqa_j term)
+
+The tip force adds ``-Phi^T (f . d^2 p_tip / dq^2) Phi`` (the planar tip
+Hessian). The tests check every derivative against finite differences.
 """
 
 from __future__ import annotations

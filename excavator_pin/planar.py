@@ -21,7 +21,9 @@ This module gives, for N samples at once and without per-sample calls:
   columns ``g'(s_j)`` and the second and third derivatives ``g''``, ``g'''`` are
   all that the drift ``Phi_dot qa_dot`` and its derivatives need. They are
   found order by order from ``r(q(t)) = 0`` (``q_k[P] = -Jp^-1 r_k`` with
-  ``q_k`` left out of ``r_k``), i.e. Newton's method on power series.
+  ``q_k`` left out of ``r_k``), i.e. Newton's method on power series, along
+  the one direction that moves every stroke at unit rate: as each passive
+  coordinate sees only its own stroke, that single series holds every ``g``.
 * the tip's kinematic Hessian contracted with a force or a velocity
   (:func:`tip_hessian_terms`): for revolute joints i, k on the tip's chain,
   ``d^2 p / dq_i dq_k = -sigma_i sigma_k (p - o_deeper(i, k))``.
@@ -75,6 +77,7 @@ class PlanarMechanism:
         chain: planar joints on the tip's chain, root first (all revolute).
         prismatic: (nj,) True for prismatic joints.
         driving: actuators (columns of ``Phi``) that drive a loop.
+        owner: (nv, na) 1 where tree coordinate v is a function of actuator j alone.
     """
 
     nv: int
@@ -95,6 +98,7 @@ class PlanarMechanism:
     chain: np.ndarray
     prismatic: np.ndarray
     driving: np.ndarray
+    owner: np.ndarray
 
     @property
     def nj(self) -> int:
@@ -198,6 +202,10 @@ def planar_mechanism(pm: pin.Model, plane_frame: int, frames: list[int], idx_a, 
             )
         for i in js:
             stroke_of[i] = acts[0]
+    owner = np.zeros((pm.nv, len(idx_a)))
+    for i in range(nj):
+        if stroke_of[i] >= 0:
+            owner[iv[i], stroke_of[i]] = 1.0
     chain = np.flatnonzero(support[2 * n_loops])
     if np.any(sigma[chain] == 0):
         raise ModelError("the bucket tip's chain has a prismatic joint; the planar tip Hessian assumes revolute joints")
@@ -220,6 +228,7 @@ def planar_mechanism(pm: pin.Model, plane_frame: int, frames: list[int], idx_a, 
         chain=chain,
         prismatic=sigma == 0,
         driving=np.array(sorted({int(a) for a in stroke_of if a >= 0}), int),
+        owner=owner,
     )
 
 
@@ -325,21 +334,21 @@ def closure_series(mech: PlanarMechanism, Q: np.ndarray, Phi: np.ndarray, Jp_inv
         ``d^k q / d qa_j^k`` (zero for an actuator that drives no loop); the
         derivatives mix no actuators (see the module).
     """
-    N, nv, na = Phi.shape
+    N, nv = Phi.shape[:2]
     cols = mech.driving
-    q = np.zeros((order + 1, len(cols), N, nv))
+    # one series along all driving actuators at once: each passive coordinate sees only its own stroke
+    q = np.zeros((order + 1, N, nv))
     q[0] = Q
-    q[1] = np.moveaxis(Phi[:, :, cols], 2, 0)
+    q[1] = Phi[:, :, cols].sum(axis=2)
     P = mech.idx_p
+    owner = mech.owner  # (nv, na): 1 where coordinate v is a function of actuator j
     out = []
     fact = 1.0
     for k in range(2, order + 1):
-        r = loop_residuals(mech, forward(mech, q[: k + 1])["points"])[:, k]  # (nc, D, N) without q_k
-        q[k][..., P] = -(Jp_inv @ np.moveaxis(r, 0, -1)[..., None])[..., 0]
+        r = loop_residuals(mech, forward(mech, q[: k + 1])["points"])[:, k]  # (nc, N) without q_k
+        q[k][:, P] = -(Jp_inv @ r.T[:, :, None])[..., 0]
         fact *= k
-        G = np.zeros((N, nv, na))
-        G[:, :, cols] = fact * np.moveaxis(q[k], 0, 2)
-        out.append(G)
+        out.append(fact * q[k][:, :, None] * owner)
     return out
 
 
