@@ -53,7 +53,7 @@ from .closure import _check_qa, close_loops
 from .errors import ExcavatorPinError, LoopClosureError
 from .hydraulics import actuator_power, cylinder_pressures, pump_flows, swing_pressure, total_power
 from .model import ExcavatorModel, planar_configuration
-from .planar import closure_series, forward, loop_residuals, planar_mechanism, point_jacobians, tip_hessian_terms
+from .planar import closure_series, forward, loop_residuals, point_jacobians, tip_hessian_terms
 
 #: Loop gap (m) above which the closed-form configuration is polished by Newton's method.
 _GAP = 1e-12
@@ -225,7 +225,7 @@ class _Engine:
         self.nl = len(model.loops)
         # frames: loop points a (nl), loop points b (nl), then the tip
         self.frames = [lp.frame_a for lp in model.loops] + [lp.frame_b for lp in model.loops] + [model.tip_frame]
-        self.mech = planar_mechanism(pm, model.plane_frame, self.frames, model.idx_a, model.idx_p, self.nl)
+        self.mech = model._extra["planar"]  # built and checked by load_model
         self.nv, self.na, self.nc = model.nv, model.na, model.nc
         # bucket angle phi = theta + alpha + beta = angle_row @ q
         self.angle_row = np.zeros(self.nv)

@@ -28,6 +28,7 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import LoopClosureError, ModelError
+from .planar import planar_mechanism
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -841,6 +842,11 @@ def load_model(path: str | Path | None = None) -> ExcavatorModel:
         _extra={"link_masses": link_masses, "machine_path": machine_path, "loops_path": loops_path},
     )
     _check_stroke_box(exc, loops_path, machine_path)
+    frames = [lp.frame_a for lp in exc.loops] + [lp.frame_b for lp in exc.loops] + [tip_frame]
+    try:
+        exc._extra["planar"] = planar_mechanism(model, exc.plane_frame, frames, idx_a, idx_p, len(exc.loops))
+    except ModelError as e:
+        raise ModelError(f"{urdf_path} with {loops_path}: {e}") from None
     log.debug("loaded model %s from %s", exc.name, folder)
     return exc
 
