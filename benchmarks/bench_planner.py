@@ -8,7 +8,10 @@ Writes ``benchmarks/results/bench_planner.json`` (or ``--out``) with:
   (per phase tf, wall time, success);
 * the same minimum-torque dig solved with SLSQP using finite-difference
   gradients (SciPy's 2-point differences of the objective and the constraints)
-  instead of the analytic ones: wall time and final objective.
+  instead of the analytic ones: wall time and final objective. Like for like,
+  both are bare SLSQP runs from the same start on the same grid (the analytic
+  one is also reported as the full solve, with its dense re-check and any grid
+  refinement). At 8, the default 10 and 12 control points per actuator.
 
 Run: ``python benchmarks/bench_planner.py``
 """
@@ -29,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import write_result
 
 from excavator_pin.cycle import load_script, phase_client
-from excavator_pin.planner import _initial_x, _Problem
+from excavator_pin.planner import _initial_x, _Problem, _slsqp_min_torque
 from excavator_pin.spline import BoundaryConditions
 
 
@@ -106,9 +109,14 @@ def main() -> None:
     result["dig_finite_differences"] = {}
     from dataclasses import replace
 
-    for n in (opts.control_points, 12):
+    for n in sorted({8, opts.control_points, 12}):
         o = replace(opts, control_points=n)
         wall, res = fd_dig(spec, c, bc, guess, o)
+        prob = _Problem(c, bc, o, o.samples)
+        x0 = _initial_x(prob, spec.tf, guess)
+        t0 = time.perf_counter()
+        bare = _slsqp_min_torque(prob, x0, spec.tf, o, "dig")
+        bare_wall = time.perf_counter() - t0
         an = ep.solve_min_torque(c, bc, spec.tf, options=o, guess=guess, phase="dig")
         result["dig_finite_differences"][f"control_points_{n}"] = {
             "decision_variables": (n - 6) * model.na,
@@ -116,12 +124,15 @@ def main() -> None:
             "fd_iterations": int(res.nit),
             "fd_objective_on_opt_grid": float(res.fun),
             "fd_slsqp_success": bool(res.success),
-            "analytic_wall_s": an.solve_time,
-            "analytic_iterations": an.iterations,
-            "analytic_objective_on_opt_grid": float(_Problem(c, bc, o, o.samples).evaluate(an._x, spec.tf, False)["J"]),
-            "analytic_objective_dense": an.objective,
-            "analytic_success": an.success,
-            "speedup_analytic_over_fd": wall / an.solve_time,
+            "analytic_slsqp_wall_s": bare_wall,
+            "analytic_slsqp_iterations": int(bare.nit),
+            "analytic_slsqp_objective_on_opt_grid": float(bare.fun),
+            "speedup_analytic_over_fd": wall / bare_wall,
+            "analytic_full_solve_wall_s": an.solve_time,
+            "analytic_full_solve_iterations": an.iterations,
+            "analytic_full_solve_objective_dense": an.objective,
+            "analytic_full_solve_success": an.success,
+            "analytic_full_solve_message": an.message,
         }
     result["targets"] = {
         "min_torque_phase_max_s": 1.0,

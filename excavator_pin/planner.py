@@ -45,6 +45,8 @@ log = logging.getLogger(__name__)
 
 #: tolerance on constraint ratios in the dense re-check
 RATIO_TOL = 1e-3
+#: SciPy SLSQP status: iteration limit reached
+_ITERATION_LIMIT = 9
 
 
 @dataclass(frozen=True)
@@ -59,13 +61,16 @@ class PlannerOptions:
         maxiter: SLSQP iteration limit.
         ftol: SLSQP tolerance.
         tf_tol: relative tolerance of the minimum-time search on tf.
-        search_maxiter: SLSQP iteration limit of each warm-started solve inside
-            the minimum-time search (an attempt that does not converge within it
-            counts as infeasible, which can only make the result conservative).
+        search_maxiter: SLSQP iteration budget of each warm-started solve inside
+            the minimum-time search (see :func:`solve_min_time`).
         time_weight: eps of the direct minimum-time objective tf + eps * J / tf.
         margin: the optimisation grid asks ratio <= 1 - margin, so that the
             solution also holds between the samples (the dense re-check still
             decides success at 1 + 1e-3).
+        refine: how many times a solve that converged on its grid but fails the
+            dense re-check (a limit exceeded between samples, typical with many
+            control points) is repeated on a grid with twice the intervals,
+            warm-started; the re-check grid grows with it.
     """
 
     control_points: int = 8
@@ -78,6 +83,7 @@ class PlannerOptions:
     search_maxiter: int = 40
     time_weight: float = 0.01
     margin: float = 0.01
+    refine: int = 2
 
     def __post_init__(self) -> None:
         checks = {
@@ -91,13 +97,14 @@ class PlannerOptions:
             "tf_tol": math.isfinite(self.tf_tol) and 0 < self.tf_tol < 0.5,
             "time_weight": math.isfinite(self.time_weight) and self.time_weight >= 0,
             "margin": math.isfinite(self.margin) and 0 <= self.margin < 0.5,
+            "refine": 0 <= self.refine <= 5,
         }
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
             raise ExcavatorPinError(
                 f"planner options out of range: {', '.join(f'{k}={getattr(self, k)!r}' for k in bad)} "
                 "(control_points >= 7, degree >= 5, samples >= 3, dense_factor >= 2, positive iteration counts "
-                "and tolerances, 0 < tf_tol < 0.5, 0 <= margin < 0.5)"
+                "and tolerances, 0 < tf_tol < 0.5, 0 <= margin < 0.5, 0 <= refine <= 5)"
             )
 
 
@@ -349,7 +356,8 @@ def _finish(
         ratios[n] = math.inf
         worst.setdefault(n, [float("nan"), "non-finite ratio"])
     violated = [(n, v) for n, v in ratios.items() if not v <= 1.0 + RATIO_TOL]
-    ok = bool(res.success) and not violated and math.isfinite(J) and Md > prob.M
+    feasible = not violated and math.isfinite(J) and Md > prob.M
+    ok = bool(res.success) and feasible
     if violated:
         parts = [
             f"{n!r} ratio {v:.4f} at t = {worst[n][0]:.3f} s ({worst[n][1]})"
@@ -366,7 +374,7 @@ def _finish(
         msg = "converged; all constraints hold on the dense re-check grid"
     ex = ev.extra
     empty = np.zeros((Md, 0))
-    return PhaseResult(
+    out = PhaseResult(
         phase=phase,
         mode=mode,
         tf=float(tf),
@@ -394,6 +402,36 @@ def _finish(
         success=ok,
         message=msg,
     )
+    out._feasible = feasible  # every limit holds on the dense grid (converged or not)
+    out._converged = bool(res.success)
+    return out
+
+
+def _slsqp_min_torque(prob: _Problem, x: np.ndarray, tf: float, opts: PlannerOptions, phase: str):
+    """One SLSQP run of the minimum-torque problem on the grid of ``prob``."""
+
+    def fun(x):
+        e = prob.evaluate(x, tf)
+        return e["J"], e["dJ"]
+
+    def cons(x):
+        return 1.0 - opts.margin - prob.evaluate(x, tf)["ratio"]
+
+    def cons_jac(x):
+        return -prob.evaluate(x, tf)["dratio"]
+
+    try:
+        return minimize(
+            fun,
+            x,
+            jac=True,
+            method="SLSQP",
+            bounds=prob.bounds(),
+            constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
+            options={"maxiter": opts.maxiter, "ftol": opts.ftol},
+        )
+    except ExcavatorPinError as exc:
+        raise ExcavatorPinError(f"{phase}: evaluation failed during the optimisation: {exc}") from exc
 
 
 def solve_min_torque(
@@ -427,31 +465,20 @@ def solve_min_torque(
     t0 = time.perf_counter()
     prob = _Problem(client, bc, opts, opts.samples)
     x = np.asarray(x0, float).copy() if x0 is not None else _initial_x(prob, tf, guess)
-
-    def fun(x):
-        e = prob.evaluate(x, tf)
-        return e["J"], e["dJ"]
-
-    def cons(x):
-        return 1.0 - opts.margin - prob.evaluate(x, tf)["ratio"]
-
-    def cons_jac(x):
-        return -prob.evaluate(x, tf)["dratio"]
-
-    try:
-        res = minimize(
-            fun,
-            x,
-            jac=True,
-            method="SLSQP",
-            bounds=prob.bounds(),
-            constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
-            options={"maxiter": opts.maxiter, "ftol": opts.ftol},
-        )
-    except ExcavatorPinError as exc:
-        raise ExcavatorPinError(f"{phase}: evaluation failed during the optimisation: {exc}") from exc
-    out = _finish(prob, res.x, tf, res, "min-torque", phase, t0, res.nit)
+    iterations = 0
+    for level in range(opts.refine + 1):
+        res = _slsqp_min_torque(prob, x, tf, opts, phase)
+        iterations += res.nit
+        out = _finish(prob, res.x, tf, res, "min-torque", phase, t0, iterations)
+        if out.success or not res.success or level == opts.refine:
+            break
+        # converged on the grid, violated between its samples: refine the grid, warm start
+        log.info("%s min-torque tf=%.3f s: %s; refining to %d samples", phase, tf, out.message, 2 * prob.M - 1)
+        prob, x = _Problem(client, bc, opts, 2 * prob.M - 1), res.x
+    if prob.M > opts.samples:
+        out.message += f" (optimisation grid refined to {prob.M} samples)"
     out._x = res.x  # warm start for a following solve
+    out._status = int(res.status)
     log.info(
         "%s min-torque tf=%.3f s: J=%.5g, %s (%d it, %.2f s)",
         phase,
@@ -476,16 +503,19 @@ def solve_min_time(
 ) -> PhaseResult:
     """Minimum time by a line search on tf around the minimum-torque problem (paper eq. 28-29).
 
-    Decrease tf while the minimum-torque solution is feasible, increase it while
+    Decrease tf while the minimum-torque problem is feasible, increase it while
     it is not (bracketing by factors of 0.8 / 1.25; durations below the client's
     ``min_duration`` lower bound, if it has one, count as infeasible without a
     solve), then shrink the bracket by golden-ratio steps (halving once it is
     narrow) to a relative width ``options.tf_tol``; each solve is warm-started
-    from the last feasible one. A warm-started solve that does not converge
-    within ``search_maxiter`` counts as infeasible, which can only make the
-    returned duration conservative. Returns the feasible solution at the shortest tf found;
-    ``evaluations`` lists every (tf, feasible) tried, ``active_constraints``
-    names the limits that stop it from going faster.
+    from the last feasible one with ``search_maxiter`` iterations. A duration is
+    feasible when the solve's final iterate passes the dense re-check, converged
+    or not (a feasible trajectory proves the duration); one that does not count
+    as infeasible, which can only make the returned duration conservative. The
+    shortest feasible duration is then solved to convergence with the full
+    ``maxiter`` budget. Returns that solution; ``evaluations`` lists every (tf,
+    feasible) tried, ``active_constraints`` names the limits that stop it from
+    going faster.
 
     Raises:
         ExcavatorPinError: never feasible up to 20 x tf_guess (the result would
@@ -497,6 +527,7 @@ def solve_min_time(
     tried: list[tuple[float, bool]] = []
     iters = 0
     best: PhaseResult | None = None
+    best_converged: PhaseResult | None = None
     warm = None
     # a rigorous lower bound on tf from the client (e.g. flow limits), if it has one
     bound = float(client.min_duration(bc.q0, bc.q1)) if hasattr(client, "min_duration") else 0.0
@@ -506,7 +537,7 @@ def solve_min_time(
         message = f"shorter than the lower bound {bound:.3f} s"
 
     def attempt(tf: float) -> PhaseResult:
-        nonlocal iters, best, warm
+        nonlocal iters, best, warm, best_converged
         if tf < bound:
             tried.append((float(tf), False))
             return _Infeasible()
@@ -514,13 +545,16 @@ def solve_min_time(
         o = opts if warm is None else inner
         r = solve_min_torque(client, bc, tf, options=o, guess=guess if warm is None else None, x0=warm, phase=phase)
         iters += r.iterations
-        tried.append((float(tf), bool(r.success)))
+        tried.append((float(tf), bool(r._feasible)))
         if progress is not None:
-            progress(tf, r.success)
-        if r.success:
+            progress(tf, r._feasible)
+        if r._feasible:
             warm = r._x
             if best is None or r.tf < best.tf:
                 best = r
+            if r.success and (best_converged is None or r.tf < best_converged.tf):
+                best_converged = r
+        r.success = r._feasible  # for the search: the duration is feasible
         return r
 
     tf = max(float(tf_guess), 1.1 * bound)
@@ -554,6 +588,26 @@ def solve_min_time(
         else:
             lo = mid
     out = best
+    if out._converged:
+        out.success = True
+    else:
+        # the search proved the duration; now the minimum-torque solution there
+        polish = solve_min_torque(client, bc, out.tf, options=opts, x0=out._x, phase=phase)
+        iters += polish.iterations
+        if polish.success:
+            out = polish
+        elif best_converged is not None:
+            # report the shortest duration whose minimum-torque solve converged
+            out = best_converged
+            out.success = True
+            out.message = (
+                f"{out.message}; at {best.tf:.3f} s a feasible trajectory exists, but its minimum-torque "
+                f"solve did not converge ({polish.message})"
+            )
+        else:
+            out = polish if polish._feasible else best
+            out.success = False
+            out.message = f"feasible, but the minimum-torque solve did not converge: {polish.message}"
     out.mode = "min-time"
     out.iterations = iters
     out.solve_time = time.perf_counter() - t0
@@ -563,6 +617,36 @@ def solve_min_time(
     else:
         out.message = f"shortest duration tried {out.tf:.3f} s was still feasible (search limit); " + out.message
     return out
+
+
+def _slsqp_direct(prob: _Problem, z0: np.ndarray, tf_guess: float, opts: PlannerOptions):
+    """One SLSQP run of the direct minimum-time problem (z = free control points and tf)."""
+    eps = opts.time_weight
+
+    def fun(z):
+        e = prob.evaluate(z[:-1], z[-1])
+        tf = z[-1]
+        val = tf + eps * e["J"] / tf
+        grad = np.concatenate([eps * e["dJ"] / tf, [1.0 + eps * (e["dJ_dtf"] / tf - e["J"] / tf**2)]])
+        return val, grad
+
+    def cons(z):
+        return 1.0 - opts.margin - prob.evaluate(z[:-1], z[-1])["ratio"]
+
+    def cons_jac(z):
+        e = prob.evaluate(z[:-1], z[-1])
+        return -np.column_stack([e["dratio"], e["dratio_dtf"]])
+
+    bounds = [*prob.bounds(), (0.05 * tf_guess, 20.0 * tf_guess)]
+    return minimize(
+        fun,
+        z0,
+        jac=True,
+        method="SLSQP",
+        bounds=bounds,
+        constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
+        options={"maxiter": 3 * opts.maxiter, "ftol": opts.ftol * 1e-2},
+    )
 
 
 def solve_min_time_direct(
@@ -592,33 +676,17 @@ def solve_min_time_direct(
     t0 = time.perf_counter()
     prob = _Problem(client, bc, opts, opts.samples)
     x = np.asarray(x0, float).copy() if x0 is not None else _initial_x(prob, tf_guess, guess)
-    z0 = np.concatenate([x, [tf_guess]])
-    eps = opts.time_weight
-
-    def fun(z):
-        e = prob.evaluate(z[:-1], z[-1])
-        tf = z[-1]
-        val = tf + eps * e["J"] / tf
-        grad = np.concatenate([eps * e["dJ"] / tf, [1.0 + eps * (e["dJ_dtf"] / tf - e["J"] / tf**2)]])
-        return val, grad
-
-    def cons(z):
-        return 1.0 - opts.margin - prob.evaluate(z[:-1], z[-1])["ratio"]
-
-    def cons_jac(z):
-        e = prob.evaluate(z[:-1], z[-1])
-        return -np.column_stack([e["dratio"], e["dratio_dtf"]])
-
-    bounds = [*prob.bounds(), (0.05 * tf_guess, 20.0 * tf_guess)]
-    res = minimize(
-        fun,
-        z0,
-        jac=True,
-        method="SLSQP",
-        bounds=bounds,
-        constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
-        options={"maxiter": 3 * opts.maxiter, "ftol": opts.ftol * 1e-2},
-    )
-    out = _finish(prob, res.x[:-1], res.x[-1], res, "min-time-direct", phase, t0, res.nit)
+    z = np.concatenate([x, [tf_guess]])
+    iterations = 0
+    for level in range(opts.refine + 1):
+        res = _slsqp_direct(prob, z, tf_guess, opts)
+        iterations += res.nit
+        out = _finish(prob, res.x[:-1], res.x[-1], res, "min-time-direct", phase, t0, iterations)
+        if out.success or not res.success or level == opts.refine:
+            break
+        log.info("%s min-time-direct: %s; refining to %d samples", phase, out.message, 2 * prob.M - 1)
+        prob, z = _Problem(client, bc, opts, 2 * prob.M - 1), res.x
+    if prob.M > opts.samples:
+        out.message += f" (optimisation grid refined to {prob.M} samples)"
     out._x = res.x[:-1]
     return out

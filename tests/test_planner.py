@@ -142,3 +142,26 @@ def test_arm_client_is_planned_by_the_same_core():
     fast = solve_min_time(client, bc, 2.0)
     assert fast.success and fast.tf < 2.0 and "velocity" in fast.active_constraints
     assert not solve_min_torque(client, bc, 0.97 * fast.tf).success
+
+
+def test_grid_refinement_resolves_between_sample_violations(return_setup):
+    """With many control points a limit can be exceeded between the 31 samples; refining the grid fixes it."""
+    client, bc = return_setup
+    coarse = solve_min_torque(client, bc, 4.5, options=PlannerOptions(control_points=12, refine=0), phase="return")
+    assert not coarse.success and "violated on the 151-sample re-check grid" in coarse.message
+    fine = solve_min_torque(client, bc, 4.5, options=PlannerOptions(control_points=12), phase="return")
+    assert fine.success, fine.message
+    assert "refined to 61 samples" in fine.message
+    assert len(fine.t) == 5 * 60 + 1  # the re-check grid grows with the optimisation grid
+    assert max(fine.constraint_ratios.values()) <= 1.0 + 1e-3
+
+
+def test_min_time_search_judges_feasibility_not_convergence(return_setup):
+    """Warm starts with a tiny budget rarely converge, but a feasible iterate still proves a duration."""
+    client, bc = return_setup
+    r = solve_min_time(client, bc, 5.0, options=PlannerOptions(search_maxiter=5), phase="return")
+    assert r.success, r.message
+    assert sum(ok for _, ok in r.evaluations) >= 2
+    assert not solve_min_torque(client, bc, 0.97 * r.tf, phase="return").success
+    with pytest.raises(ep.ExcavatorPinError, match="refine"):
+        PlannerOptions(refine=-1)
