@@ -75,6 +75,7 @@ from .soil import (
 )
 from .spline import BoundaryConditions, SplineBasis, SplineTrajectory
 from .tasks import PHASES, PhaseTask, digging, dumping, lifting, returning
+from .truck import Truck, truck_clearance
 
 __version__ = "0.1.0"
 
@@ -125,6 +126,7 @@ __all__ = [
     "SwingSpec",
     "TaskError",
     "Terrain",
+    "Truck",
     "Workspace",
     "__version__",
     "actuator_capacity",
@@ -168,6 +170,7 @@ __all__ = [
     "swing_pressure",
     "tip_position",
     "total_power",
+    "truck_clearance",
     "workspace",
     "write_log",
 ]

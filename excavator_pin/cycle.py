@@ -1,7 +1,8 @@
 """Motion scripts and the truck-loading cycle planner.
 
 A motion script (TOML, see ``models/excavator_30t/cycle.toml``) gives the
-terrain, the soil (preset or fitted ``soil.json``), the truck, planner
+terrain, the soil (preset or fitted ``soil.json``), the truck (a box the
+bucket passes above during lift, dump and return; see :mod:`excavator_pin.truck`), planner
 options, constraint overrides ([constraints] for all phases, [PHASE.constraints]
 for one) and, for ``dig``, ``lift``, ``dump`` and
 ``return``, the start and end bucket poses (or actuated coordinates), optional
@@ -33,6 +34,7 @@ from .model import ExcavatorModel
 from .planner import PhaseResult, PlannerOptions, solve_min_time, solve_min_time_direct, solve_min_torque
 from .soil import SoilModel, SoilParameters, Terrain, load_soil
 from .spline import BoundaryConditions
+from .truck import Truck
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -86,7 +88,7 @@ class MotionScript:
         path: the file (None for scripts built in code).
         terrain: the ground.
         soil: soil parameters; soil_source: preset name or file.
-        truck: truck placement (swing rad, distance m, box_height m, ...).
+        truck: the [truck] table (keys of :class:`~excavator_pin.truck.Truck`; empty = no truck).
         phases: the four :class:`PhaseSpec` in order.
         limits: constraint overrides.
         options: planner options.
@@ -212,7 +214,13 @@ def load_script(model: ExcavatorModel, path: str | Path | None = None) -> Motion
         phase_limits = make_limits({**con_t, **own}, f"{name}.constraints")
         phases.append(PhaseSpec(name, start, end, via, float(tf), phase_limits))
         prev_end = end
-    return MotionScript(path, terrain, soil, source, dict(raw.get("truck", {})), tuple(phases), limits, options)
+    truck_t = raw.get("truck", {})
+    try:
+        if truck_t:
+            Truck.from_dict(truck_t)
+    except ExcavatorPinError as exc:
+        raise ScriptError(f"{path}: [truck]: {exc}") from None
+    return MotionScript(path, terrain, soil, source, dict(truck_t), tuple(phases), limits, options)
 
 
 @dataclass
@@ -361,6 +369,7 @@ def phase_client(
         payload=payload if name in ("lift", "dump") else 0.0,
         dump_angles=dump_angles,
         limits=limits if limits is not None else script.limits,
+        truck=Truck.from_dict(script.truck) if script.truck else None,
     )
 
 

@@ -479,6 +479,7 @@ def solve_min_torque(
         out.message += f" (optimisation grid refined to {prob.M} samples)"
     out._x = res.x  # warm start for a following solve
     out._status = int(res.status)
+    out._samples = prob.M
     log.info(
         "%s min-torque tf=%.3f s: J=%.5g, %s (%d it, %.2f s)",
         phase,
@@ -529,6 +530,7 @@ def solve_min_time(
     best: PhaseResult | None = None
     best_converged: PhaseResult | None = None
     warm = None
+    samples = opts.samples
     # a rigorous lower bound on tf from the client (e.g. flow limits), if it has one
     bound = float(client.min_duration(bc.q0, bc.q1)) if hasattr(client, "min_duration") else 0.0
 
@@ -537,14 +539,16 @@ def solve_min_time(
         message = f"shorter than the lower bound {bound:.3f} s"
 
     def attempt(tf: float) -> PhaseResult:
-        nonlocal iters, best, warm, best_converged
+        nonlocal iters, best, warm, best_converged, samples
         if tf < bound:
             tried.append((float(tf), False))
             return _Infeasible()
-        # cold starts get the full iteration budget, warm starts the search budget
-        o = opts if warm is None else inner
+        # cold starts get the full iteration budget, warm starts the search budget; once a
+        # solve needed a refined grid, later ones start on it
+        o = replace(opts if warm is None else inner, samples=samples)
         r = solve_min_torque(client, bc, tf, options=o, guess=guess if warm is None else None, x0=warm, phase=phase)
         iters += r.iterations
+        samples = max(samples, r._samples)
         tried.append((float(tf), bool(r._feasible)))
         if progress is not None:
             progress(tf, r._feasible)
@@ -592,7 +596,7 @@ def solve_min_time(
         out.success = True
     else:
         # the search proved the duration; now the minimum-torque solution there
-        polish = solve_min_torque(client, bc, out.tf, options=opts, x0=out._x, phase=phase)
+        polish = solve_min_torque(client, bc, out.tf, options=replace(opts, samples=samples), x0=out._x, phase=phase)
         iters += polish.iterations
         if polish.success:
             out = polish

@@ -36,6 +36,8 @@ def test_min_torque_cycle(model, min_torque_cycle):
     assert c.duration == pytest.approx(sum(p.tf for p in c.phases))
     for p in c.phases:
         assert all(v <= 1 + 1e-3 for v in p.constraint_ratios.values())
+    # the bucket passes above the truck's box (a constraint of lift, dump and return)
+    assert all("truck" in p.constraint_ratios for p in c.phases[1:])
 
 
 def test_save_and_load(tmp_path, min_torque_cycle):
@@ -90,6 +92,9 @@ def test_script_errors(tmp_path, model):
         load_script(model, p)
     p = _script(tmp_path, model, lambda t: t.replace("tf = 3.6", "tf = -1"))
     with pytest.raises(ScriptError, match=r"\[dump\] tf"):
+        load_script(model, p)
+    p = _script(tmp_path, model, lambda t: t.replace("box_height = 2.9", "box_height = -2.9"))
+    with pytest.raises(ScriptError, match=r"\[truck\].*box_height"):
         load_script(model, p)
     with pytest.raises(ScriptError, match="not found"):
         load_script(model, tmp_path / "none.toml")

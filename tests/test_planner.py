@@ -17,6 +17,13 @@ from excavator_pin.planner import (
 )
 from excavator_pin.soil import PRESETS, SoilModel, Terrain
 from excavator_pin.spline import BoundaryConditions
+from excavator_pin.truck import Truck
+
+
+def _initial_x_of(prob):
+    from excavator_pin.planner import _initial_x
+
+    return _initial_x(prob, 4.0, None)
 
 
 def pose(model, x, z, a, s=0.0):
@@ -75,8 +82,11 @@ def test_gradients_other_phases(model, rng, phase):
     q0, q1 = pose(model, 4.9, 1.1, 2.95), pose(model, 5.8, 3.8, -2.7, 1.5708)
     if phase == "dump":
         q0, q1 = q1, pose(model, 5.8, 3.8, -1.3, 1.5708)
-    client = ExcavatorPhaseClient(model, phase, payload=2000.0, dump_angles=(-2.7, -1.3))
+    # with a truck, so that the truck constraint's gradients (through its smooth band) are checked too
+    client = ExcavatorPhaseClient(model, phase, payload=2000.0, dump_angles=(-2.7, -1.3), truck=Truck())
     prob = _Problem(client, BoundaryConditions(q0, q1), PlannerOptions(), 11)
+    e = prob.evaluate(_initial_x_of(prob), 4.0, False)
+    assert any(c.name == "truck" for c in e["ev"].constraints)
     from excavator_pin.planner import _initial_x
 
     x = _initial_x(prob, 4.0, None) + 0.01 * rng.standard_normal(prob.nx)
