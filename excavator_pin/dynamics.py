@@ -281,8 +281,10 @@ def inverse_dynamics_trajectory(
     """Projected inverse dynamics along a trajectory of N samples.
 
     The loop closure of all samples is solved in closed form at once and
-    verified sample by sample with Pinocchio (Newton polish where needed);
-    Pinocchio's per-sample calls are followed by stacked numpy algebra.
+    checked with the vectorised planar kinematics (a Newton polish with
+    :func:`~excavator_pin.closure.close_loops` where a loop gap exceeds 1e-12 m);
+    per sample only Pinocchio's ``rnea`` (or ``computeRNEADerivatives`` and a
+    unit-payload ``rnea``) runs, the rest is stacked numpy algebra.
 
     Args:
         model: the excavator.

@@ -45,8 +45,6 @@ log = logging.getLogger(__name__)
 
 #: tolerance on constraint ratios in the dense re-check
 RATIO_TOL = 1e-3
-#: SciPy SLSQP status: iteration limit reached
-_ITERATION_LIMIT = 9
 
 
 @dataclass(frozen=True)
@@ -478,7 +476,6 @@ def solve_min_torque(
     if prob.M > opts.samples:
         out.message += f" (optimisation grid refined to {prob.M} samples)"
     out._x = res.x  # warm start for a following solve
-    out._status = int(res.status)
     out._samples = prob.M
     log.info(
         "%s min-torque tf=%.3f s: J=%.5g, %s (%d it, %.2f s)",
@@ -514,9 +511,12 @@ def solve_min_time(
     or not (a feasible trajectory proves the duration); one that does not count
     as infeasible, which can only make the returned duration conservative. The
     shortest feasible duration is then solved to convergence with the full
-    ``maxiter`` budget. Returns that solution; ``evaluations`` lists every (tf,
-    feasible) tried, ``active_constraints`` names the limits that stop it from
-    going faster.
+    ``maxiter`` budget and returned. If that solve does not converge, the
+    shortest duration whose solve converged is returned instead, and the
+    message says that it is not proven minimal. "No feasible trajectory found
+    at lo" in the message is the search's judgement, not a proof.
+    ``evaluations`` lists every (tf, feasible) tried; ``active_constraints``
+    names the limits that stop it from going faster.
 
     Raises:
         ExcavatorPinError: never feasible up to 20 x tf_guess (the result would
@@ -530,7 +530,11 @@ def solve_min_time(
     best: PhaseResult | None = None
     best_converged: PhaseResult | None = None
     warm = None
-    samples = opts.samples
+    level = 0  # grid doublings the search has needed so far
+
+    def grid(k: int) -> int:
+        return (opts.samples - 1) * 2**k + 1
+
     # a rigorous lower bound on tf from the client (e.g. flow limits), if it has one
     bound = float(client.min_duration(bc.q0, bc.q1)) if hasattr(client, "min_duration") else 0.0
 
@@ -539,16 +543,17 @@ def solve_min_time(
         message = f"shorter than the lower bound {bound:.3f} s"
 
     def attempt(tf: float) -> PhaseResult:
-        nonlocal iters, best, warm, best_converged, samples
+        nonlocal iters, best, warm, best_converged, level
         if tf < bound:
             tried.append((float(tf), False))
             return _Infeasible()
         # cold starts get the full iteration budget, warm starts the search budget; once a
-        # solve needed a refined grid, later ones start on it
-        o = replace(opts if warm is None else inner, samples=samples)
+        # feasible solve needed a refined grid, later ones start on it (at most opts.refine doublings)
+        o = replace(opts if warm is None else inner, samples=grid(level), refine=opts.refine - level)
         r = solve_min_torque(client, bc, tf, options=o, guess=guess if warm is None else None, x0=warm, phase=phase)
         iters += r.iterations
-        samples = max(samples, r._samples)
+        if r._feasible:
+            level = max(level, round(math.log2((r._samples - 1) / (opts.samples - 1))))
         tried.append((float(tf), bool(r._feasible)))
         if progress is not None:
             progress(tf, r._feasible)
@@ -592,34 +597,39 @@ def solve_min_time(
         else:
             lo = mid
     out = best
+    bound = f"no feasible trajectory found at {lo:.3f} s" if lo < best.tf else "search limit reached"
     if out._converged:
         out.success = True
+        out.message = f"minimum time {out.tf:.3f} s ({bound}); {out.message}"
     else:
-        # the search proved the duration; now the minimum-torque solution there
-        polish = solve_min_torque(client, bc, out.tf, options=replace(opts, samples=samples), x0=out._x, phase=phase)
+        # the search found a feasible trajectory at best.tf; now the minimum-torque solution there
+        o = replace(opts, samples=grid(level), refine=opts.refine - level)
+        polish = solve_min_torque(client, bc, out.tf, options=o, x0=out._x, phase=phase)
         iters += polish.iterations
         if polish.success:
             out = polish
+            out.message = f"minimum time {out.tf:.3f} s ({bound}); {out.message}"
         elif best_converged is not None:
-            # report the shortest duration whose minimum-torque solve converged
+            # the shortest duration whose minimum-torque solve converged; not the minimum time
             out = best_converged
             out.success = True
             out.message = (
-                f"{out.message}; at {best.tf:.3f} s a feasible trajectory exists, but its minimum-torque "
-                f"solve did not converge ({polish.message})"
+                f"shortest converged duration {out.tf:.3f} s, not proven minimal: a feasible trajectory exists "
+                f"at {best.tf:.3f} s but its minimum-torque solve did not converge ({polish.message}); {bound}; "
+                f"{out.message}"
             )
         else:
             out = polish if polish._feasible else best
             out.success = False
-            out.message = f"feasible, but the minimum-torque solve did not converge: {polish.message}"
+            out.message = (
+                f"feasible at {out.tf:.3f} s ({bound}), but the minimum-torque solve did not converge: {polish.message}"
+            )
+    if out._samples > opts.samples and "refined" not in out.message:
+        out.message += f" (optimisation grid refined to {out._samples} samples)"
     out.mode = "min-time"
     out.iterations = iters
     out.solve_time = time.perf_counter() - t0
     out.evaluations = tried
-    if lo < out.tf:
-        out.message = f"minimum time {out.tf:.3f} s (infeasible at {lo:.3f} s); " + out.message
-    else:
-        out.message = f"shortest duration tried {out.tf:.3f} s was still feasible (search limit); " + out.message
     return out
 
 

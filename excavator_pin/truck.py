@@ -80,10 +80,10 @@ class Truck:
         unknown = sorted(set(table) - known)
         if unknown:
             raise ExcavatorPinError(f"truck: unknown keys {unknown} (known: {sorted(known)})")
-        try:
-            return cls(**{k: float(v) for k, v in table.items()})
-        except (TypeError, ValueError):
-            raise ExcavatorPinError(f"truck: every value must be a number, got {table!r}") from None
+        bad = [k for k, v in table.items() if isinstance(v, bool) or not isinstance(v, (int, float))]
+        if bad:
+            raise ExcavatorPinError(f"truck: {bad} must be numbers, got {[table[k] for k in bad]!r}")
+        return cls(**{k: float(v) for k, v in table.items()})
 
 
 def _smoothstep(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -244,3 +244,24 @@ def test_bad_inputs(model):
         inverse_dynamics(model, model.qa_mid, np.zeros(4), np.zeros(4), tip_force=[np.nan, 0.0])
     with pytest.raises(ep.LoopClosureError):
         inverse_dynamics(model, model.qa_upper + 0.1, np.zeros(4), np.zeros(4))
+
+
+def test_newton_polish_path(model, rng, monkeypatch):
+    """Samples whose closed-form configuration misses the loops are polished by close_loops, exactly."""
+    import excavator_pin.dynamics as dyn
+
+    qa = _inner_qa(model, rng, 6)
+    dqa, ddqa = rng.normal(size=(6, 4)) * 0.1, rng.normal(size=(6, 4)) * 0.1
+    ref = inverse_dynamics_trajectory(model, qa, dqa, ddqa, payload=800.0, derivatives=True)
+    exact = dyn.planar_configuration
+
+    def perturbed(m, QA):
+        Q = exact(m, QA).copy()
+        Q[::2, m.idx_p] += 1e-5  # every other sample misses its loops by about 1e-5 m
+        return Q
+
+    monkeypatch.setattr(dyn, "planar_configuration", perturbed)
+    got = inverse_dynamics_trajectory(model, qa, dqa, ddqa, payload=800.0, derivatives=True)
+    np.testing.assert_allclose(got.q, ref.q, atol=1e-12)
+    np.testing.assert_allclose(got.tau_a, ref.tau_a, rtol=1e-9, atol=1e-6)
+    np.testing.assert_allclose(got.dtau_dqa, ref.dtau_dqa, rtol=1e-8, atol=1e-4)

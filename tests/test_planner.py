@@ -175,3 +175,37 @@ def test_min_time_search_judges_feasibility_not_convergence(return_setup):
     assert not solve_min_torque(client, bc, 0.97 * r.tf, phase="return").success
     with pytest.raises(ep.ExcavatorPinError, match="refine"):
         PlannerOptions(refine=-1)
+
+
+def test_min_time_fallback_is_not_called_minimal(monkeypatch):
+    """If the polish at the shortest feasible tf fails, the converged longer one is returned, labelled honestly.
+
+    A stand-in for solve_min_torque: feasible iterates for tf >= 3 s, SLSQP convergence only for
+    tf >= 4 s, and every solve refines its grid once (the search must not compound the doublings).
+    """
+    import types
+
+    import excavator_pin.planner as pl
+
+    grids = []
+
+    def fake(client, bc, tf, *, options, guess=None, x0=None, phase=""):
+        grids.append(options.samples)
+        M = 2 * options.samples - 1 if options.refine > 0 else options.samples
+        feasible, converged = tf >= 3.0, tf >= 4.0
+        return types.SimpleNamespace(
+            tf=tf,
+            iterations=1,
+            _samples=M,
+            _feasible=feasible,
+            _converged=converged,
+            success=feasible and converged,
+            _x=np.zeros(3),
+            message=f"stub at {tf:.3f} s",
+        )
+
+    monkeypatch.setattr(pl, "solve_min_torque", fake)
+    r = pl.solve_min_time(object(), None, 5.0, options=PlannerOptions())
+    assert r.success and r.tf >= 4.0
+    assert "not proven minimal" in r.message and "minimum time" not in r.message
+    assert max(grids) <= (31 - 1) * 2**2 + 1  # at most `refine` doublings over the whole search

@@ -56,3 +56,5 @@ def test_bad_trucks_are_refused():
         Truck.from_dict({"height": 3.0})
     with pytest.raises(ep.ExcavatorPinError, match="number"):
         Truck.from_dict({"distance": "far"})
+    with pytest.raises(ep.ExcavatorPinError, match="numbers"):
+        Truck.from_dict({"clearance": True})
