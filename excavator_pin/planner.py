@@ -45,6 +45,9 @@ log = logging.getLogger(__name__)
 
 #: tolerance on constraint ratios in the dense re-check
 RATIO_TOL = 1e-3
+#: a min-time bracketing step whose unconverged iterate exceeds no limit by more than this
+#: fraction gets the rest of the full iteration budget
+_NEAR_FEASIBLE = 0.01
 
 
 @dataclass(frozen=True)
@@ -542,7 +545,7 @@ def solve_min_time(
         success = False
         message = f"shorter than the lower bound {bound:.3f} s"
 
-    def attempt(tf: float) -> PhaseResult:
+    def attempt(tf: float, persist: bool = False) -> PhaseResult:
         nonlocal iters, best, warm, best_converged, level
         if tf < bound:
             tried.append((float(tf), False))
@@ -552,6 +555,14 @@ def solve_min_time(
         o = replace(opts if warm is None else inner, samples=grid(level), refine=opts.refine - level)
         r = solve_min_torque(client, bc, tf, options=o, guess=guess if warm is None else None, x0=warm, phase=phase)
         iters += r.iterations
+        near = max(r.constraint_ratios.values(), default=math.inf) <= 1.0 + _NEAR_FEASIBLE
+        if persist and near and not r._feasible and not r._converged and o.maxiter < opts.maxiter:
+            # a bracketing step (20 % shorter) that ends nearly feasible may only need more than the
+            # search budget: go on up to maxiter iterations in all
+            r = solve_min_torque(
+                client, bc, tf, options=replace(o, maxiter=opts.maxiter - o.maxiter), x0=r._x, phase=phase
+            )
+            iters += r.iterations
         if r._feasible:
             level = max(level, round(math.log2((r._samples - 1) / (opts.samples - 1))))
         tried.append((float(tf), bool(r._feasible)))
@@ -572,7 +583,7 @@ def solve_min_time(
         hi, lo = tf, None
         for _ in range(12):
             tf *= 0.8
-            if not attempt(tf).success:
+            if not attempt(tf, persist=True).success:
                 lo = tf
                 break
             hi = tf

@@ -140,18 +140,23 @@ def test_impossible_requests_fail_honestly(model, dig_setup, return_setup):
         pose(model, 14.0, 0.0, -1.0)
 
 
-def test_arm_client_is_planned_by_the_same_core():
+@pytest.mark.parametrize("control_points", [8, 10])
+def test_arm_client_is_planned_by_the_same_core(control_points):
     import example_robot_data as erd
 
     from excavator_pin.arm import OpenChainClient
 
     client = OpenChainClient(erd.load("ur5").model)
     bc = BoundaryConditions(np.zeros(6), np.array([1.5, -1.0, 1.2, 0.5, -0.5, 1.0]))
-    slow = solve_min_torque(client, bc, 2.0)
+    opts = PlannerOptions(control_points=control_points)
+    slow = solve_min_torque(client, bc, 2.0, options=opts)
     assert slow.success, slow.message
-    fast = solve_min_time(client, bc, 2.0)
+    fast = solve_min_time(client, bc, 2.0, options=opts)
     assert fast.success and fast.tf < 2.0 and "velocity" in fast.active_constraints
-    assert not solve_min_torque(client, bc, 0.97 * fast.tf).success
+    assert not solve_min_torque(client, bc, 0.97 * fast.tf, options=opts).success
+    # the paper's search and the direct formulation agree (24 free variables at 10 control points)
+    direct = solve_min_time_direct(client, bc, 2.0, options=opts)
+    assert direct.success and abs(direct.tf - fast.tf) < 0.03 * fast.tf
 
 
 def test_grid_refinement_resolves_between_sample_violations(return_setup):
@@ -201,6 +206,7 @@ def test_min_time_fallback_is_not_called_minimal(monkeypatch):
             _converged=converged,
             success=feasible and converged,
             _x=np.zeros(3),
+            constraint_ratios={"stub": 0.9 if feasible else 1.5},
             message=f"stub at {tf:.3f} s",
         )
 
