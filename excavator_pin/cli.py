@@ -11,6 +11,7 @@ import json
 import logging
 import math
 import sys
+from pathlib import Path
 
 from .errors import ExcavatorPinError
 
@@ -93,6 +94,8 @@ def _estimate_soil(args: argparse.Namespace) -> int:
     )
     for note in est.notes:
         print(f"  note: {note}")
+    if not est.success:
+        print("  warning: the best start did not converge (see 'message' in the soil file); the fit may be poor")
     return 0
 
 
@@ -271,6 +274,7 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--log", required=True)
     cmp_.add_argument("--soil", required=True, help="soil preset name or soil JSON file")
     cmp_.add_argument("--out", required=True, help="output folder")
+    cmp_.set_defaults(out_is_folder=True)
     cmp_.add_argument("--model", default=None, help=model_help)
     cmp_.set_defaults(func=_compare)
 
@@ -284,6 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
         "duration as a decision variable (faster); min-torque: the script's durations",
     )
     plan.add_argument("--out", required=True, help="output folder")
+    plan.set_defaults(out_is_folder=True)
     plan.add_argument("--html", action="store_true", help="also write a standalone animated cycle.html")
     plan.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     plan.add_argument("--model", default=None, help=model_help)
@@ -295,7 +300,7 @@ def build_parser() -> argparse.ArgumentParser:
     co.add_argument("--cycle", type=int, default=0, help="which complete cycle of the log (0 = first)")
     co.add_argument("--out", required=True)
     co.add_argument("--model", default=None, help=model_help)
-    co.set_defaults(func=_compare_operator)
+    co.set_defaults(func=_compare_operator, out_is_folder=True)
 
     exp = sub.add_parser("export-html", help="standalone animated HTML of a planned cycle")
     exp.add_argument("result_dir")
@@ -318,6 +323,9 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")
     try:
+        out = getattr(args, "out", None)
+        if getattr(args, "out_is_folder", False) and out and Path(out).exists() and not Path(out).is_dir():
+            raise ExcavatorPinError(f"--out {out}: exists and is not a folder")
         return int(args.func(args))
     except ExcavatorPinError as exc:
         print(f"excavator-pin: error: {exc}", file=sys.stderr)

@@ -18,7 +18,7 @@ path) and these constraints, each as ratios that must be <= 1:
   ``clearance`` (m) above the terrain (vertical distance); during digging the
   bucket may enter the soil. Only the 8 outline points are checked: on uneven
   terrain a ridge between two of them, or the boom and arm, are not;
-* ``truck`` (lift, dump, return; with a truck): every bucket outline point
+* ``truck`` (every phase, with a truck): every bucket outline point
   above the truck's box by its clearance while over it (smooth, see
   :mod:`excavator_pin.truck`). Only the 8 outline points are checked;
 * ``soil_volume`` (dig): swept volume at the end ``>= Vs_min`` (m^3).
@@ -115,7 +115,7 @@ class ExcavatorPhaseClient:
         payload: soil mass carried (kg) for lift / dump.
         dump_angles: (alpha_i, alpha_f) bucket angles (rad) for dump.
         limits: constraint limits.
-        truck: the truck the bucket must pass above (lift, dump, return); None = no truck.
+        truck: the truck the bucket must pass above (every phase); None = no truck.
     """
 
     def __init__(
@@ -285,15 +285,6 @@ class ExcavatorPhaseClient:
             cons.append(
                 Constraint("clearance", ratio, d_q=d_q, labels=[f"outline point {j}" for j in range(clear.shape[1])])
             )
-            if self.truck is not None:
-                c, dc_dr, dc_dz, dc_dth = truck_clearance(self.truck, pts[..., 0], pts[..., 1], q[:, 0:1])
-                extra["truck_clearance"] = c
-                d_q = None
-                if derivatives:
-                    d_q = -(dc_dr[..., None] * dpts[:, :, 0, :] + dc_dz[..., None] * dpts[:, :, 1, :])
-                    d_q[:, :, 0] -= dc_dth
-                labels = [f"outline point {j} over the truck" for j in range(c.shape[1])]
-                cons.append(Constraint("truck", 1.0 - c, d_q=d_q, labels=labels))
         else:
             Vs = record["Vs"]
             extra["swept_volume"] = Vs
@@ -303,6 +294,15 @@ class ExcavatorPhaseClient:
             cons.append(
                 Constraint("soil_volume", np.array([2.0 - Vs[-1] / L.min_volume]), d_Q=d_Q, labels=["swept volume"])
             )
+        if self.truck is not None:  # in every phase, the dig included (the truck is not dug)
+            c, dc_dr, dc_dz, dc_dth = truck_clearance(self.truck, pts[..., 0], pts[..., 1], q[:, 0:1])
+            extra["truck_clearance"] = c
+            d_q = None
+            if derivatives:
+                d_q = -(dc_dr[..., None] * dpts[:, :, 0, :] + dc_dz[..., None] * dpts[:, :, 1, :])
+                d_q[:, :, 0] -= dc_dth
+            labels = [f"outline point {j} over the truck" for j in range(c.shape[1])]
+            cons.append(Constraint("truck", 1.0 - c, d_q=d_q, labels=labels))
         p_head, p_rod = cylinder_pressures(model, tau[:, 1:])
         extra.update(
             p_head=p_head,

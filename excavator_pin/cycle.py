@@ -2,7 +2,7 @@
 
 A motion script (TOML, see ``models/excavator_30t/cycle.toml``) gives the
 terrain, the soil (preset or fitted ``soil.json``), the truck (a box the
-bucket passes above during lift, dump and return; see :mod:`excavator_pin.truck`), planner
+bucket passes above in every phase; see :mod:`excavator_pin.truck`), planner
 options, constraint overrides ([constraints] for all phases, [PHASE.constraints]
 for one) and, for ``dig``, ``lift``, ``dump`` and
 ``return``, the start and end bucket poses (or actuated coordinates), optional
@@ -22,7 +22,7 @@ import csv
 import json
 import math
 import sys
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -88,7 +88,8 @@ class MotionScript:
         path: the file (None for scripts built in code).
         terrain: the ground.
         soil: soil parameters; soil_source: preset name or file.
-        truck: the [truck] table (keys of :class:`~excavator_pin.truck.Truck`; empty = no truck).
+        truck: the truck, as the keys of :class:`~excavator_pin.truck.Truck` with its defaults
+            filled in ({} = no [truck] table, no truck).
         phases: the four :class:`PhaseSpec` in order.
         limits: constraint overrides.
         options: planner options.
@@ -113,23 +114,31 @@ def _pose(model: ExcavatorModel, raw, where: str) -> np.ndarray:
     if not isinstance(raw, dict):
         raise ScriptError(f"{where}: expected a table {{x, z, angle, swing}} or {{qa = [...]}}, got {raw!r}")
     if "qa" in raw:
-        qa = np.asarray(raw["qa"], dtype=float)
-        if qa.shape != (model.na,):
-            raise ScriptError(f"{where}: qa must have {model.na} numbers")
+        extra = sorted(set(raw) - {"qa"})
+        if extra:
+            raise ScriptError(f"{where}: give either qa = [...] or x, z, angle, swing, not both (also got {extra})")
+        try:
+            qa = np.asarray(raw["qa"], dtype=float)
+        except (TypeError, ValueError):
+            raise ScriptError(f"{where}: qa must be {model.na} numbers, got {raw['qa']!r}") from None
+        if qa.shape != (model.na,) or not np.all(np.isfinite(qa)):
+            raise ScriptError(f"{where}: qa must be {model.na} finite numbers, got {raw['qa']!r}")
         lo, hi = model.qa_lower, model.qa_upper
         if np.any(qa < lo) or np.any(qa > hi):
             raise ScriptError(f"{where}: qa {qa.tolist()} outside the range {lo.tolist()} .. {hi.tolist()}")
         return qa
+    unknown = sorted(set(raw) - {"x", "z", "angle", "swing"})
+    if unknown:
+        raise ScriptError(f"{where}: unknown keys {unknown} (known: x, z, angle, swing, or qa)")
     missing = [k for k in ("x", "z", "angle") if k not in raw]
     if missing:
         raise ScriptError(f"{where}: missing {missing} (or give qa = [...])")
-    unknown = sorted(set(raw) - {"x", "z", "angle", "swing"})
-    if unknown:
-        raise ScriptError(f"{where}: unknown keys {unknown}")
     try:
         vals = [float(raw["x"]), float(raw["z"]), float(raw["angle"]), float(raw.get("swing", 0.0))]
     except (TypeError, ValueError):
         raise ScriptError(f"{where}: x, z, angle, swing must be numbers") from None
+    if not all(math.isfinite(v) for v in vals):
+        raise ScriptError(f"{where}: x, z, angle, swing must be finite, got {vals}")
     try:
         return inverse_bucket_pose(model, vals)
     except PoseError as exc:
@@ -153,6 +162,9 @@ def load_script(model: ExcavatorModel, path: str | Path | None = None) -> Motion
     unknown = sorted(set(raw) - known)
     if unknown:
         raise ScriptError(f"{path}: unknown tables {unknown} (known: {sorted(known)})")
+    for name, val in raw.items():
+        if not isinstance(val, dict):
+            raise ScriptError(f"{path}: {name} must be a table [{name}], got {val!r}")
     try:
         terrain = Terrain(np.asarray(raw.get("terrain", {}).get("points", [[-1e3, 0.0], [1e3, 0.0]]), dtype=float))
     except (ExcavatorPinError, ValueError) as exc:
@@ -160,23 +172,46 @@ def load_script(model: ExcavatorModel, path: str | Path | None = None) -> Motion
     soil_t = raw.get("soil", {"preset": "loam"})
     if ("preset" in soil_t) == ("file" in soil_t):
         raise ScriptError(f"{path}: [soil] give exactly one of preset = NAME or file = PATH")
-    source = str(soil_t.get("preset") or (path.parent / soil_t["file"]))
+    chosen = soil_t.get("preset", soil_t.get("file"))
+    if not isinstance(chosen, str) or not chosen:
+        raise ScriptError(f"{path}: [soil] preset or file must be a non-empty string, got {chosen!r}")
+    source = chosen if "preset" in soil_t else str(path.parent / chosen)
     try:
         soil = load_soil(source)
     except ExcavatorPinError as exc:
         raise ScriptError(f"{path}: [soil]: {exc}") from None
     opt_t = raw.get("options", {})
+    known_opts = list(PlannerOptions.__dataclass_fields__)
+    bad = sorted(set(opt_t) - set(known_opts))
+    if bad:
+        raise ScriptError(f"{path}: [options] unknown keys {bad} (known: {known_opts})")
+    defaults = PlannerOptions()
+    for k, v in opt_t.items():
+        want_int = isinstance(getattr(defaults, k), int)
+        ok = not isinstance(v, bool) and (isinstance(v, int) if want_int else isinstance(v, (int, float)))
+        if not ok:
+            kind = "a whole number" if want_int else "a number"
+            raise ScriptError(f"{path}: [options] {k} must be {kind}, got {v!r}")
     try:
-        options = PlannerOptions(**{k: type(getattr(PlannerOptions(), k))(v) for k, v in opt_t.items()})
-    except (TypeError, AttributeError, ValueError) as exc:
-        raise ScriptError(f"{path}: [options]: {exc} (known: {list(PlannerOptions.__dataclass_fields__)})") from None
+        options = PlannerOptions(
+            **{k: (v if isinstance(getattr(defaults, k), int) else float(v)) for k, v in opt_t.items()}
+        )
+    except ExcavatorPinError as exc:
+        raise ScriptError(f"{path}: [options]: {exc}") from None
     con_t = raw.get("constraints", {})
 
     def make_limits(table: dict, where: str) -> Limits:
+        known_lim = list(Limits.__dataclass_fields__)
+        bad = sorted(set(table) - set(known_lim))
+        if bad:
+            raise ScriptError(f"{path}: [{where}] unknown keys {bad} (known: {known_lim})")
+        nonnum = [k for k, v in table.items() if isinstance(v, bool) or not isinstance(v, (int, float))]
+        if nonnum:
+            raise ScriptError(f"{path}: [{where}] {nonnum} must be numbers (SI units)")
         try:
             return Limits(**{k: float(v) for k, v in table.items()})
-        except (TypeError, ValueError, ExcavatorPinError) as exc:
-            raise ScriptError(f"{path}: [{where}]: {exc} (known: {list(Limits.__dataclass_fields__)})") from None
+        except ExcavatorPinError as exc:
+            raise ScriptError(f"{path}: [{where}]: {exc}") from None
 
     limits = make_limits(con_t, "constraints")
     phases = []
@@ -206,21 +241,27 @@ def load_script(model: ExcavatorModel, path: str | Path | None = None) -> Motion
             -1, model.na
         )
         tf = t.get("tf", 4.0)
-        if isinstance(tf, bool) or not isinstance(tf, (int, float)) or not tf > 0:
+        if isinstance(tf, bool) or not isinstance(tf, (int, float)) or not (tf > 0 and math.isfinite(tf)):
             raise ScriptError(f"{path}: [{name}] tf must be a positive duration in s, got {tf!r}")
         own = t.get("constraints", {})
         if not isinstance(own, dict):
             raise ScriptError(f"{path}: [{name}] constraints must be a table, e.g. [{name}.constraints]")
+        if name == "dig" and "clearance" in own:
+            raise ScriptError(
+                f"{path}: [dig.constraints] clearance: the bucket digs into the ground, so the "
+                "clearance applies to lift, dump and return only"
+            )
         phase_limits = make_limits({**con_t, **own}, f"{name}.constraints")
         phases.append(PhaseSpec(name, start, end, via, float(tf), phase_limits))
         prev_end = end
-    truck_t = raw.get("truck", {})
-    try:
-        if truck_t:
-            Truck.from_dict(truck_t)
-    except ExcavatorPinError as exc:
-        raise ScriptError(f"{path}: [truck]: {exc}") from None
-    return MotionScript(path, terrain, soil, source, dict(truck_t), tuple(phases), limits, options)
+    truck_t = raw.get("truck")  # absent: no truck; present (even empty): the defaults of Truck fill in
+    truck = {}
+    if truck_t is not None:
+        try:
+            truck = asdict(Truck.from_dict(truck_t))
+        except ExcavatorPinError as exc:
+            raise ScriptError(f"{path}: [truck]: {exc}") from None
+    return MotionScript(path, terrain, soil, source, truck, tuple(phases), limits, options)
 
 
 @dataclass

@@ -250,8 +250,12 @@ def _as_2d(x, n: int, width: int, name: str) -> np.ndarray:
     arr = np.asarray(x, dtype=float)
     if arr.ndim == 1 and arr.shape == (width,):
         arr = np.broadcast_to(arr, (n, width))
-    if arr.shape != (n, width) or not np.all(np.isfinite(arr)):
-        raise ExcavatorPinError(f"{name} must be finite with shape ({n}, {width}) or ({width},), got {arr.shape}")
+    if arr.shape != (n, width):
+        raise ExcavatorPinError(f"{name} must have shape ({n}, {width}) or ({width},), got {arr.shape}")
+    bad = np.argwhere(~np.isfinite(arr))
+    if bad.size:
+        k, j = (int(i) for i in bad[0])
+        raise ExcavatorPinError(f"{name}[{k}, {j}] is {arr[k, j]}: expected finite numbers")
     return arr
 
 
@@ -323,7 +327,10 @@ def inverse_dynamics_trajectory(
     if payload is None or payload_fn is not None:
         mass = np.zeros(n)
     else:
-        mass = np.broadcast_to(np.asarray(payload, dtype=float), (n,)).copy()
+        m_arr = np.asarray(payload, dtype=float)
+        if m_arr.shape not in ((), (n,)):
+            raise ExcavatorPinError(f"payload must be a scalar or have shape ({n},), got {m_arr.shape}")
+        mass = np.broadcast_to(m_arr, (n,)).copy()
         _check_mass(mass)
     if tip_force is None or force_fn is not None:
         force = np.zeros((n, 2))
@@ -357,11 +364,18 @@ def inverse_dynamics(
     Returns:
         A :class:`DynamicsResult` (see :class:`DynamicsTrajectory` for fields).
     """
+    arrays = []
+    for name, x in (("qa", qa), ("dqa", dqa), ("ddqa", ddqa)):
+        arr = np.asarray(x, dtype=float)
+        if arr.shape != (model.na,):
+            raise ExcavatorPinError(
+                f"{name} must have shape ({model.na},) for one sample, got {arr.shape} "
+                "(use inverse_dynamics_trajectory for (N, 4) arrays)"
+            )
+        arrays.append(arr[None])
     traj = inverse_dynamics_trajectory(
         model,
-        np.asarray(qa, float)[None],
-        np.asarray(dqa, float)[None],
-        np.asarray(ddqa, float)[None],
+        *arrays,
         payload=payload if payload is None or callable(payload) else np.array([payload], float),
         tip_force=tip_force if tip_force is None or callable(tip_force) else np.asarray(tip_force, float)[None],
         derivatives=derivatives,

@@ -87,6 +87,12 @@ class PlannerOptions:
     refine: int = 2
 
     def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            want_int = f.type in ("int", int)
+            if isinstance(v, bool) or not isinstance(v, int if want_int else (int, float)):
+                kind = "a whole number" if want_int else "a number"
+                raise ExcavatorPinError(f"planner option {f.name} = {v!r}: expected {kind}")
         checks = {
             "control_points": self.control_points >= 7,
             "degree": self.degree >= 5,
@@ -492,6 +498,43 @@ def solve_min_torque(
     return out
 
 
+def _endpoint_violations(client: PlanningClient, bc: BoundaryConditions) -> list[str]:
+    """Positional limits (depending on q only, e.g. clearance) that the fixed end poses already break."""
+    na = len(bc.q0)
+
+    def vec(x):
+        return np.zeros(na) if x is None else np.asarray(x, float)
+
+    Q = np.vstack([bc.q0, bc.q1])
+    V, A = np.vstack([vec(bc.v0), vec(bc.v1)]), np.vstack([vec(bc.a0), vec(bc.a1)])
+    ev = client.evaluate(Q, V, A, True)
+    out = []
+    for c in ev.constraints:
+        positional = c.d_q is not None and c.d_v is None and c.d_a is None and c.d_tau is None
+        if c.is_global or not positional:
+            continue
+        for row, end in ((0, "start"), (1, "end")):
+            j = int(np.argmax(c.ratio[row]))
+            if not c.ratio[row, j] <= 1.0 + RATIO_TOL:
+                label = c.labels[j] if j < len(c.labels) else ""
+                out.append(f"the {end} pose breaks {c.name!r} (ratio {c.ratio[row, j]:.4f}, {label})")
+    return out
+
+
+def _failed(client, bc, tf: float, opts: PlannerOptions, guess, phase: str, mode: str, msg: str, t0: float):
+    """A failed result (the initial guess, re-checked) carrying ``msg``."""
+    prob = _Problem(client, bc, opts, opts.samples)
+    x = _initial_x(prob, tf, guess)
+
+    class _NoSolve:
+        success = False
+        message = msg
+
+    out = _finish(prob, x, tf, _NoSolve(), mode, phase, t0, 0)
+    out.success, out.message, out._x = False, msg, x
+    return out
+
+
 def solve_min_time(
     client: PlanningClient,
     bc: BoundaryConditions,
@@ -521,13 +564,17 @@ def solve_min_time(
     ``evaluations`` lists every (tf, feasible) tried; ``active_constraints``
     names the limits that stop it from going faster.
 
-    Raises:
-        ExcavatorPinError: never feasible up to 20 x tf_guess (the result would
-            be meaningless); the message says which constraint failed.
+    A fixed end pose that already breaks a positional limit (e.g. clearance),
+    no feasible duration up to about 20 x tf_guess, or a result at which no
+    limit is active (so not a minimum) give ``success = False`` with the reason.
     """
     opts = options or PlannerOptions()
     inner = replace(opts, maxiter=min(opts.maxiter, opts.search_maxiter))
     t0 = time.perf_counter()
+    broken = _endpoint_violations(client, bc)
+    if broken:
+        msg = "no duration can work: " + "; ".join(broken)
+        return _failed(client, bc, float(tf_guess), opts, guess, phase, "min-time", msg, t0)
     tried: list[tuple[float, bool]] = []
     iters = 0
     best: PhaseResult | None = None
@@ -599,7 +646,13 @@ def solve_min_time(
                 break
             lo = tf
         if hi is None:
-            raise ExcavatorPinError(f"{phase}: no feasible duration up to {tf:.2f} s; last failure: {last.message}")
+            msg = f"no feasible duration found up to {tf:.2f} s; last failure: {last.message}"
+            if best is None and not hasattr(last, "tf"):
+                return _failed(client, bc, tf, opts, guess, phase, "min-time", msg, t0)
+            out = last
+            out.success, out.mode, out.message = False, "min-time", msg
+            out.iterations, out.solve_time, out.evaluations = iters, time.perf_counter() - t0, tried
+            return out
     g = (math.sqrt(5.0) - 1.0) / 2.0
     while (hi - lo) > opts.tf_tol * hi:
         mid = hi - g * (hi - lo) if (hi - lo) > 4 * opts.tf_tol * hi else 0.5 * (lo + hi)
@@ -635,6 +688,13 @@ def solve_min_time(
             out.message = (
                 f"feasible at {out.tf:.3f} s ({bound}), but the minimum-torque solve did not converge: {polish.message}"
             )
+    if out.success and not out.active_constraints:
+        # at a minimum time some limit must bind; none does, so the search went astray
+        out.success = False
+        out.message = (
+            f"not a minimum time: no limit is active at {out.tf:.3f} s, so shorter durations judged infeasible "
+            f"were probably failures of the solver or of the grid (try more samples or refine); {out.message}"
+        )
     if out._samples > opts.samples and "refined" not in out.message:
         out.message += f" (optimisation grid refined to {out._samples} samples)"
     out.mode = "min-time"

@@ -28,6 +28,7 @@ safety margin. The box is treated as solid: the bucket does not enter it.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -65,13 +66,18 @@ class Truck:
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
                 raise ExcavatorPinError(f"truck {f.name} = {v!r}: expected a finite number")
+            object.__setattr__(self, f.name, float(v))
         for name in ("distance", "box_height", "box_length", "box_width", "band"):
             if getattr(self, name) <= 0:
                 raise ExcavatorPinError(f"truck {name} = {getattr(self, name)!r}: expected > 0 m")
         if self.clearance < 0:
             raise ExcavatorPinError(f"truck clearance = {self.clearance!r}: expected >= 0 m")
+        if self.distance <= 0.5 * self.box_width:
+            raise ExcavatorPinError(
+                f"truck distance = {self.distance!r} m: the box ({self.box_width!r} m wide) would cover the swing axis"
+            )
 
     @classmethod
     def from_dict(cls, table: dict) -> Truck:
@@ -80,7 +86,7 @@ class Truck:
         unknown = sorted(set(table) - known)
         if unknown:
             raise ExcavatorPinError(f"truck: unknown keys {unknown} (known: {sorted(known)})")
-        bad = [k for k, v in table.items() if isinstance(v, bool) or not isinstance(v, (int, float))]
+        bad = [k for k, v in table.items() if isinstance(v, bool) or not isinstance(v, numbers.Real)]
         if bad:
             raise ExcavatorPinError(f"truck: {bad} must be numbers, got {[table[k] for k in bad]!r}")
         return cls(**{k: float(v) for k, v in table.items()})

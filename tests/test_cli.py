@@ -95,3 +95,10 @@ def test_export_html_and_compare_operator(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "operator / min-time cycle duration" in text
     assert (out / "min_torque" / "displacement.png").stat().st_size > 10_000
+
+
+def test_out_must_be_a_folder(tmp_path, capsys):
+    f = tmp_path / "afile"
+    f.write_text("x")
+    assert main(["plan", "--out", str(f), "--no-figures"]) == 2
+    assert "exists and is not a folder" in capsys.readouterr().err

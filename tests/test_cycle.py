@@ -124,3 +124,59 @@ def test_direct_min_time_cycle(model):
     # it is a minimum-time plan: no phase slower than the script's min-torque durations
     for p, spec in zip(c.phases, load_script(model).phases):
         assert p.tf < spec.tf
+
+
+def test_an_infeasible_phase_gives_a_result_not_an_exception(tmp_path, model):
+    """min-time with a lift clearance the dig's end pose cannot meet: the cycle is returned, failed, with the reason."""
+    p = _script(tmp_path, model, lambda t: t.replace("[dump]\n", "[lift.constraints]\nclearance = 0.5\n\n[dump]\n"))
+    c = plan_cycle(model, p, mode="min-time")
+    assert not c.success
+    lift = c.phases[1]
+    assert not lift.success and "the start pose breaks 'clearance'" in lift.message
+    assert c.phases[2].success  # the other phases are still planned
+
+
+LIFT_END = "end = { x = 5.8, z = 3.8, angle = -2.7, swing = 1.5708 }"
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        (LIFT_END, 'end = { qa = ["a", 1.0, 0.5, 0.5] }', r"\[lift\] end: qa must be 4 numbers"),
+        (LIFT_END, "end = { qa = [nan, 1.0, 0.5, 0.5] }", r"\[lift\] end: qa must be 4 finite numbers"),
+        (LIFT_END, "end = { qa = [1.5, 1.2, 0.5, 1.2], x = 3.0 }", r"\[lift\] end: give either qa"),
+        (LIFT_END, "end = { x = 5.8, z = 3.8, angel = -2.7 }", r"\[lift\] end: unknown keys \['angel'\]"),
+        ('preset = "loam"', 'preset = ""', r"\[soil\] preset or file must be a non-empty string"),
+        ("[terrain]\npoints", 'terrain = "flat"\n[terrainx]\npoints', r"unknown tables \['terrainx'\]"),
+        ("control_points = 10 ", "control_points = 10.5 ", r"\[options\] control_points must be a whole number"),
+        ("control_points = 10 ", "refin = 1\ncontrol_points = 10 ", r"\[options\] unknown keys \['refin'\]"),
+        ("control_points = 10 ", "control_points = 3 ", r"s.toml: \[options\]: planner options out of range"),
+        ("clearance = 0.05 ", "clearence = 0.05 ", r"\[constraints\] unknown keys \['clearence'\]"),
+        ("tf = 3.6", "tf = inf", r"\[dump\] tf must be a positive duration"),
+        ("[lift]\n", "[dig.constraints]\nclearance = 0.2\n\n[lift]\n", r"\[dig.constraints\] clearance"),
+        ("distance = 6.0 ", "distance = 1.0 ", r"\[truck\].*cover the swing axis"),
+    ],
+)
+def test_more_script_errors(tmp_path, model, old, new, message):
+    text = (model.folder / "cycle.toml").read_text()
+    assert old in text
+    p = _script(tmp_path, model, lambda t: t.replace(old, new, 1))
+    with pytest.raises(ScriptError, match=message):
+        load_script(model, p)
+
+
+def test_top_level_values_must_be_tables(tmp_path, model):
+    def edit(t):
+        lines = t.splitlines()
+        k = lines.index("[terrain]")
+        del lines[k : k + 2]  # the [terrain] header and its points
+        return 'terrain = "flat"\n' + "\n".join(lines)
+
+    with pytest.raises(ScriptError, match=r"terrain must be a table \[terrain\], got 'flat'"):
+        load_script(model, _script(tmp_path, model, edit))
+
+
+def test_truck_defaults_fill_in(tmp_path, model):
+    p = _script(tmp_path, model, lambda t: t.replace("box_width = 2.5\n", ""))
+    s = load_script(model, p)
+    assert s.truck["box_width"] == 2.5 and s.truck["clearance"] == 0.1  # stored complete

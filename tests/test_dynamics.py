@@ -244,6 +244,15 @@ def test_bad_inputs(model):
         inverse_dynamics(model, model.qa_mid, np.zeros(4), np.zeros(4), tip_force=[np.nan, 0.0])
     with pytest.raises(ep.LoopClosureError):
         inverse_dynamics(model, model.qa_upper + 0.1, np.zeros(4), np.zeros(4))
+    with pytest.raises(ep.ExcavatorPinError, match=r"qa must have shape \(4,\) for one sample, got \(1, 4\)"):
+        inverse_dynamics(model, model.qa_mid[None], np.zeros(4), np.zeros(4))
+    with pytest.raises(ep.ExcavatorPinError, match=r"dqa\[0, 2\] is nan"):
+        inverse_dynamics(model, model.qa_mid, [0.0, 0.0, np.nan, 0.0], np.zeros(4))
+    qa = np.tile(model.qa_mid, (3, 1))
+    with pytest.raises(ep.ExcavatorPinError, match=r"payload must be a scalar or have shape \(3,\)"):
+        inverse_dynamics_trajectory(model, qa, 0 * qa, 0 * qa, payload=np.ones(2))
+    with pytest.raises(ep.LoopClosureError, match="sample 1"):
+        inverse_dynamics_trajectory(model, np.vstack([qa[0], model.qa_upper + 0.1, qa[0]]), 0 * qa, 0 * qa)
 
 
 def test_newton_polish_path(model, rng, monkeypatch):

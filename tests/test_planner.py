@@ -207,11 +207,39 @@ def test_min_time_fallback_is_not_called_minimal(monkeypatch):
             success=feasible and converged,
             _x=np.zeros(3),
             constraint_ratios={"stub": 0.9 if feasible else 1.5},
+            active_constraints=["stub"],
             message=f"stub at {tf:.3f} s",
         )
 
     monkeypatch.setattr(pl, "solve_min_torque", fake)
+    monkeypatch.setattr(pl, "_endpoint_violations", lambda client, bc: [])
     r = pl.solve_min_time(object(), None, 5.0, options=PlannerOptions())
     assert r.success and r.tf >= 4.0
     assert "not proven minimal" in r.message and "minimum time" not in r.message
     assert max(grids) <= (31 - 1) * 2**2 + 1  # at most `refine` doublings over the whole search
+
+
+def test_min_time_without_an_active_limit_is_not_a_minimum(monkeypatch):
+    """A search that ends where no limit binds cannot have found a minimum time (e.g. refine = 0)."""
+    import types
+
+    import excavator_pin.planner as pl
+
+    def fake(client, bc, tf, *, options, guess=None, x0=None, phase=""):
+        ok = tf >= 3.0
+        return types.SimpleNamespace(
+            tf=tf, iterations=1, _samples=options.samples, _feasible=ok, _converged=ok, success=ok,
+            _x=np.zeros(3), constraint_ratios={"stub": 0.5}, active_constraints=[], message="stub",
+        )  # fmt: skip
+
+    monkeypatch.setattr(pl, "solve_min_torque", fake)
+    monkeypatch.setattr(pl, "_endpoint_violations", lambda client, bc: [])
+    r = pl.solve_min_time(object(), None, 5.0, options=PlannerOptions())
+    assert not r.success and "not a minimum time" in r.message
+
+
+def test_min_time_refuses_end_poses_that_break_a_limit(return_setup):
+    client, bc = return_setup
+    high = ExcavatorPhaseClient(client.model, "return", limits=Limits(clearance=1.0))  # the end pose is at 0.3 m
+    r = solve_min_time(high, bc, 4.5, phase="return")
+    assert not r.success and "the end pose breaks 'clearance'" in r.message

@@ -58,3 +58,6 @@ def test_bad_trucks_are_refused():
         Truck.from_dict({"distance": "far"})
     with pytest.raises(ep.ExcavatorPinError, match="numbers"):
         Truck.from_dict({"clearance": True})
+    with pytest.raises(ep.ExcavatorPinError, match="swing axis"):
+        Truck(distance=1.0)
+    assert Truck(distance=np.int64(7), box_height=np.float32(3.0)).distance == 7.0  # numpy numbers are fine
