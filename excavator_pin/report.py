@@ -215,6 +215,7 @@ def plot_cycle(model, result, out_dir: str | Path, *, operator=None) -> list[Pat
         axes[0].plot(t, d["flow"][:, i] * 6e4, lw=0.8, label=names[i])
     axes[0].axhline(model.hydraulics.max_total_flow * 6e4, color="k", ls=":", lw=1, label="Q max")
     axes[0].set_ylabel("flow (L/min)")
+    axes[0].set_ylim(0.0, 1.45 * model.hydraulics.max_total_flow * 6e4)  # room for the legend above Q max
     axes[0].legend(loc="upper right", fontsize=7, ncol=6)
     _shade_phases(axes[1], t, ph)
     axes[1].plot(t, d["power_total"] / 1e3, color="tab:red")
