@@ -324,10 +324,20 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")
     try:
         out = getattr(args, "out", None)
-        if getattr(args, "out_is_folder", False) and out and Path(out).exists() and not Path(out).is_dir():
-            raise ExcavatorPinError(f"--out {out}: exists and is not a folder")
+        if getattr(args, "out_is_folder", False) and out:
+            if Path(out).exists() and not Path(out).is_dir():
+                raise ExcavatorPinError(f"--out {out}: exists and is not a folder")
+            try:  # before the work, so that a bad path does not lose it
+                Path(out).mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise ExcavatorPinError(f"--out {out}: cannot create the folder: {exc}") from None
+        elif out and Path(out).is_dir():
+            raise ExcavatorPinError(f"--out {out}: is a folder, expected a file name")
         return int(args.func(args))
     except ExcavatorPinError as exc:
+        print(f"excavator-pin: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
         print(f"excavator-pin: error: {exc}", file=sys.stderr)
         return 2
 

@@ -328,7 +328,7 @@ def inverse_dynamics_trajectory(
         mass = np.zeros(n)
     else:
         m_arr = np.asarray(payload, dtype=float)
-        if m_arr.shape not in ((), (n,)):
+        if m_arr.shape not in ((), (1,), (n,)):
             raise ExcavatorPinError(f"payload must be a scalar or have shape ({n},), got {m_arr.shape}")
         mass = np.broadcast_to(m_arr, (n,)).copy()
         _check_mass(mass)

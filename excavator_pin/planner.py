@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import logging
 import math
+import numbers
 import time
 from dataclasses import dataclass, field, fields, replace
 
@@ -90,9 +91,10 @@ class PlannerOptions:
         for f in fields(self):
             v = getattr(self, f.name)
             want_int = f.type in ("int", int)
-            if isinstance(v, bool) or not isinstance(v, int if want_int else (int, float)):
+            if isinstance(v, bool) or not isinstance(v, numbers.Integral if want_int else numbers.Real):
                 kind = "a whole number" if want_int else "a number"
                 raise ExcavatorPinError(f"planner option {f.name} = {v!r}: expected {kind}")
+            object.__setattr__(self, f.name, int(v) if want_int else float(v))
         checks = {
             "control_points": self.control_points >= 7,
             "degree": self.degree >= 5,
@@ -467,9 +469,10 @@ def solve_min_torque(
         fails or a constraint is violated on the dense grid.
     """
     opts = options or PlannerOptions()
-    if not (tf > 0 and math.isfinite(tf)):
-        raise ExcavatorPinError(f"tf must be a positive duration in s, got {tf!r}")
     t0 = time.perf_counter()
+    failed = _precheck(client, bc, tf, opts, guess, phase, "min-torque", t0)
+    if failed is not None:
+        return failed
     prob = _Problem(client, bc, opts, opts.samples)
     x = np.asarray(x0, float).copy() if x0 is not None else _initial_x(prob, tf, guess)
     iterations = 0
@@ -498,8 +501,15 @@ def solve_min_torque(
     return out
 
 
-def _endpoint_violations(client: PlanningClient, bc: BoundaryConditions) -> list[str]:
-    """Positional limits (depending on q only, e.g. clearance) that the fixed end poses already break."""
+def _endpoint_violations(client: PlanningClient, bc: BoundaryConditions, margin: float) -> list[str]:
+    """Limits that the fixed end samples break, for any duration.
+
+    The end samples have fixed positions, velocities and accelerations (the
+    boundary conditions), so every per-sample constraint there is fixed too, as
+    long as the efforts do not depend on the whole path (the dig's soil force
+    does, so for it only positional limits such as the truck are checked). The
+    optimisation grid asks ``ratio <= 1 - margin`` at these samples as well.
+    """
     na = len(bc.q0)
 
     def vec(x):
@@ -508,17 +518,34 @@ def _endpoint_violations(client: PlanningClient, bc: BoundaryConditions) -> list
     Q = np.vstack([bc.q0, bc.q1])
     V, A = np.vstack([vec(bc.v0), vec(bc.v1)]), np.vstack([vec(bc.a0), vec(bc.a1)])
     ev = client.evaluate(Q, V, A, True)
+    fixed_efforts = ev.dtau_dQ is None
     out = []
     for c in ev.constraints:
         positional = c.d_q is not None and c.d_v is None and c.d_a is None and c.d_tau is None
-        if c.is_global or not positional:
+        if c.is_global or not (positional or fixed_efforts):
             continue
         for row, end in ((0, "start"), (1, "end")):
             j = int(np.argmax(c.ratio[row]))
-            if not c.ratio[row, j] <= 1.0 + RATIO_TOL:
-                label = c.labels[j] if j < len(c.labels) else ""
-                out.append(f"the {end} pose breaks {c.name!r} (ratio {c.ratio[row, j]:.4f}, {label})")
+            val = float(c.ratio[row, j])
+            label = c.labels[j] if j < len(c.labels) else ""
+            if not val <= 1.0 + RATIO_TOL:
+                out.append(f"the {end} pose breaks {c.name!r} (ratio {val:.4f}, {label})")
+            elif val > 1.0 - margin + 1e-9:
+                out.append(
+                    f"the {end} pose is within the optimisation margin of {c.name!r} (ratio {val:.4f} > "
+                    f"1 - margin = {1.0 - margin:.3f}, {label}); move the pose or lower the margin"
+                )
     return out
+
+
+def _precheck(client, bc, tf: float, opts: PlannerOptions, guess, phase: str, mode: str, t0: float):
+    """A failed result if the end poses rule out every trajectory, else None."""
+    if not (isinstance(tf, (int, float, np.number)) and math.isfinite(tf) and tf > 0):
+        raise ExcavatorPinError(f"tf must be a positive duration in s, got {tf!r}")
+    broken = _endpoint_violations(client, bc, opts.margin)
+    if not broken:
+        return None
+    return _failed(client, bc, float(tf), opts, guess, phase, mode, "no trajectory can work: " + "; ".join(broken), t0)
 
 
 def _failed(client, bc, tf: float, opts: PlannerOptions, guess, phase: str, mode: str, msg: str, t0: float):
@@ -531,7 +558,8 @@ def _failed(client, bc, tf: float, opts: PlannerOptions, guess, phase: str, mode
         message = msg
 
     out = _finish(prob, x, tf, _NoSolve(), mode, phase, t0, 0)
-    out.success, out.message, out._x = False, msg, x
+    out.success, out.message, out._x, out._samples = False, msg, x, prob.M
+    out.active_constraints = []  # nothing was optimised, so nothing limits it
     return out
 
 
@@ -571,10 +599,9 @@ def solve_min_time(
     opts = options or PlannerOptions()
     inner = replace(opts, maxiter=min(opts.maxiter, opts.search_maxiter))
     t0 = time.perf_counter()
-    broken = _endpoint_violations(client, bc)
-    if broken:
-        msg = "no duration can work: " + "; ".join(broken)
-        return _failed(client, bc, float(tf_guess), opts, guess, phase, "min-time", msg, t0)
+    failed = _precheck(client, bc, tf_guess, opts, guess, phase, "min-time", t0)
+    if failed is not None:
+        return failed
     tried: list[tuple[float, bool]] = []
     iters = 0
     best: PhaseResult | None = None
@@ -647,8 +674,6 @@ def solve_min_time(
             lo = tf
         if hi is None:
             msg = f"no feasible duration found up to {tf:.2f} s; last failure: {last.message}"
-            if best is None and not hasattr(last, "tf"):
-                return _failed(client, bc, tf, opts, guess, phase, "min-time", msg, t0)
             out = last
             out.success, out.mode, out.message = False, "min-time", msg
             out.iterations, out.solve_time, out.evaluations = iters, time.perf_counter() - t0, tried
@@ -691,9 +716,10 @@ def solve_min_time(
     if out.success and not out.active_constraints:
         # at a minimum time some limit must bind; none does, so the search went astray
         out.success = False
+        rest = out.message.replace("minimum time", "shortest feasible duration", 1)
         out.message = (
             f"not a minimum time: no limit is active at {out.tf:.3f} s, so shorter durations judged infeasible "
-            f"were probably failures of the solver or of the grid (try more samples or refine); {out.message}"
+            f"were probably failures of the solver or of the grid (try more samples or refine); search: {rest}"
         )
     if out._samples > opts.samples and "refined" not in out.message:
         out.message += f" (optimisation grid refined to {out._samples} samples)"
@@ -759,6 +785,9 @@ def solve_min_time_direct(
                 "the direct minimum-time formulation needs zero boundary velocities and accelerations"
             )
     t0 = time.perf_counter()
+    failed = _precheck(client, bc, tf_guess, opts, guess, phase, "min-time-direct", t0)
+    if failed is not None:
+        return failed
     prob = _Problem(client, bc, opts, opts.samples)
     x = np.asarray(x0, float).copy() if x0 is not None else _initial_x(prob, tf_guess, guess)
     z = np.concatenate([x, [tf_guess]])
@@ -773,5 +802,8 @@ def solve_min_time_direct(
         prob, z = _Problem(client, bc, opts, 2 * prob.M - 1), res.x
     if prob.M > opts.samples:
         out.message += f" (optimisation grid refined to {prob.M} samples)"
+    if out.success and not out.active_constraints:
+        out.success = False
+        out.message = f"not a minimum time: no limit is active at {out.tf:.3f} s; {out.message}"
     out._x = res.x[:-1]
     return out

@@ -102,3 +102,12 @@ def test_out_must_be_a_folder(tmp_path, capsys):
     f.write_text("x")
     assert main(["plan", "--out", str(f), "--no-figures"]) == 2
     assert "exists and is not a folder" in capsys.readouterr().err
+
+
+def test_out_paths_are_checked_before_the_work(tmp_path, capsys):
+    f = tmp_path / "afile"
+    f.write_text("x")
+    assert main(["plan", "--out", str(f / "sub"), "--no-figures"]) == 2
+    assert "cannot create the folder" in capsys.readouterr().err
+    assert main(["simulate-log", "--soil", "loam", "--out", str(tmp_path), "--cycles", "1"]) == 2
+    assert "is a folder, expected a file name" in capsys.readouterr().err

@@ -36,8 +36,8 @@ def test_min_torque_cycle(model, min_torque_cycle):
     assert c.duration == pytest.approx(sum(p.tf for p in c.phases))
     for p in c.phases:
         assert all(v <= 1 + 1e-3 for v in p.constraint_ratios.values())
-    # the bucket passes above the truck's box (a constraint of lift, dump and return)
-    assert all("truck" in p.constraint_ratios for p in c.phases[1:])
+    # the bucket passes above the truck's box (a constraint of every phase)
+    assert all("truck" in p.constraint_ratios for p in c.phases)
 
 
 def test_save_and_load(tmp_path, min_torque_cycle):
@@ -155,6 +155,7 @@ LIFT_END = "end = { x = 5.8, z = 3.8, angle = -2.7, swing = 1.5708 }"
         ("tf = 3.6", "tf = inf", r"\[dump\] tf must be a positive duration"),
         ("[lift]\n", "[dig.constraints]\nclearance = 0.2\n\n[lift]\n", r"\[dig.constraints\] clearance"),
         ("distance = 6.0 ", "distance = 1.0 ", r"\[truck\].*cover the swing axis"),
+        ("points = [[", "pionts = [[", r"\[terrain\] unknown keys \['pionts'\]"),
     ],
 )
 def test_more_script_errors(tmp_path, model, old, new, message):

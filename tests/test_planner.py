@@ -212,7 +212,7 @@ def test_min_time_fallback_is_not_called_minimal(monkeypatch):
         )
 
     monkeypatch.setattr(pl, "solve_min_torque", fake)
-    monkeypatch.setattr(pl, "_endpoint_violations", lambda client, bc: [])
+    monkeypatch.setattr(pl, "_endpoint_violations", lambda *args: [])
     r = pl.solve_min_time(object(), None, 5.0, options=PlannerOptions())
     assert r.success and r.tf >= 4.0
     assert "not proven minimal" in r.message and "minimum time" not in r.message
@@ -233,7 +233,7 @@ def test_min_time_without_an_active_limit_is_not_a_minimum(monkeypatch):
         )  # fmt: skip
 
     monkeypatch.setattr(pl, "solve_min_torque", fake)
-    monkeypatch.setattr(pl, "_endpoint_violations", lambda client, bc: [])
+    monkeypatch.setattr(pl, "_endpoint_violations", lambda *args: [])
     r = pl.solve_min_time(object(), None, 5.0, options=PlannerOptions())
     assert not r.success and "not a minimum time" in r.message
 
@@ -243,3 +243,23 @@ def test_min_time_refuses_end_poses_that_break_a_limit(return_setup):
     high = ExcavatorPhaseClient(client.model, "return", limits=Limits(clearance=1.0))  # the end pose is at 0.3 m
     r = solve_min_time(high, bc, 4.5, phase="return")
     assert not r.success and "the end pose breaks 'clearance'" in r.message
+
+
+def test_end_poses_inside_the_margin_or_overloaded_at_rest_are_refused(return_setup):
+    client, bc = return_setup
+    # the end pose's outline is about 0.30 m above the ground: inside the 1 % margin of a 0.296 m clearance
+    tight = ExcavatorPhaseClient(client.model, "return", limits=Limits(clearance=0.296))
+    r = solve_min_torque(tight, bc, 4.5, phase="return")
+    assert not r.success and "within the optimisation margin of 'clearance'" in r.message
+    # holding the boom at rest already needs more than a 8 MPa relief pressure
+    weak = ExcavatorPhaseClient(client.model, "return", limits=Limits(clearance=0.05, relief_pressure=8e6))
+    for solve in (solve_min_torque, solve_min_time, solve_min_time_direct):
+        r = solve(weak, bc, 4.5, phase="return")
+        assert not r.success and "pose breaks 'pressure'" in r.message and not r.active_constraints
+    with pytest.raises(ep.ExcavatorPinError, match="tf must be a positive duration"):
+        solve_min_time(weak, bc, -1.0)
+
+
+def test_options_accept_numpy_numbers():
+    o = PlannerOptions(control_points=np.int64(10), ftol=np.float32(1e-6))
+    assert o.control_points == 10 and type(o.control_points) is int and type(o.ftol) is float
