@@ -197,9 +197,7 @@ def load_script(model: ExcavatorModel, path: str | Path | None = None) -> Motion
             kind = "a whole number" if want_int else "a number"
             raise ScriptError(f"{path}: [options] {k} must be {kind}, got {v!r}")
     try:
-        options = PlannerOptions(
-            **{k: (v if isinstance(getattr(defaults, k), int) else float(v)) for k, v in opt_t.items()}
-        )
+        options = PlannerOptions(**opt_t)  # converts to int / float
     except ExcavatorPinError as exc:
         raise ScriptError(f"{path}: [options]: {exc}") from None
     con_t = raw.get("constraints", {})

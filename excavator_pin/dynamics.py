@@ -204,8 +204,6 @@ class _Engine:
     def __init__(self, model: ExcavatorModel):
         self.model = model
         pm = model.pin_model
-        self.pm = pm
-        self.data = model.pin_data
         # private copy whose bucket inertia carries the payload
         self.dyn_model = pin.Model(pm)
         self.dyn_data = self.dyn_model.createData()
@@ -223,9 +221,8 @@ class _Engine:
         self.A = model.idx_a
         self.P = model.idx_p
         self.nl = len(model.loops)
-        # frames: loop points a (nl), loop points b (nl), then the tip
-        self.frames = [lp.frame_a for lp in model.loops] + [lp.frame_b for lp in model.loops] + [model.tip_frame]
-        self.mech = model._extra["planar"]  # built and checked by load_model
+        # the planar mechanism (frames: loop points a, loop points b, tip), built and checked by load_model
+        self.mech = model._extra["planar"]
         self.nv, self.na, self.nc = model.nv, model.na, model.nc
         # bucket angle phi = theta + alpha + beta = angle_row @ q
         self.angle_row = np.zeros(self.nv)

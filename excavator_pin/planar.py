@@ -73,7 +73,6 @@ class PlanarMechanism:
         support: (nf, nj) 1 where the joint moves the frame.
         loops: number of loops; frames are [a points, b points, tip].
         idx_a, idx_p: actuated and passive velocity indices.
-        stroke_of: (nj,) column of ``Phi`` (actuator) each joint depends on, -1 none.
         chain: planar joints on the tip's chain, root first (all revolute).
         prismatic: (nj,) True for prismatic joints.
         driving: actuators (columns of ``Phi``) that drive a loop.
@@ -94,7 +93,6 @@ class PlanarMechanism:
     loops: int
     idx_a: np.ndarray
     idx_p: np.ndarray
-    stroke_of: np.ndarray
     chain: np.ndarray
     prismatic: np.ndarray
     driving: np.ndarray
@@ -224,7 +222,6 @@ def planar_mechanism(pm: pin.Model, plane_frame: int, frames: list[int], idx_a, 
         loops=n_loops,
         idx_a=idx_a,
         idx_p=idx_p,
-        stroke_of=stroke_of,
         chain=chain,
         prismatic=sigma == 0,
         driving=np.array(sorted({int(a) for a in stroke_of if a >= 0}), int),

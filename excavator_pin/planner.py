@@ -443,6 +443,37 @@ def _slsqp_min_torque(prob: _Problem, x: np.ndarray, tf: float, opts: PlannerOpt
         raise ExcavatorPinError(f"{phase}: evaluation failed during the optimisation: {exc}") from exc
 
 
+def _solve_refining(prob: _Problem, z: np.ndarray, run, finish, what: str):
+    """Solve on ``prob``'s grid; while a converged solve fails the dense re-check, refine and re-solve.
+
+    Each refinement doubles the grid's intervals and warm-starts from the last
+    solution, at most ``opts.refine`` times.
+
+    Args:
+        run: ``run(prob, z) -> SciPy result`` (one SLSQP run).
+        finish: ``finish(prob, res, iterations) -> PhaseResult`` (the dense re-check).
+        what: label for the log.
+
+    Returns:
+        ``(result, res)``: the last :class:`PhaseResult` (``_samples`` set) and SciPy result.
+    """
+    opts = prob.opts
+    iterations = 0
+    for level in range(opts.refine + 1):
+        res = run(prob, z)
+        iterations += res.nit
+        out = finish(prob, res, iterations)
+        if out.success or not res.success or level == opts.refine:
+            break
+        # converged on the grid, violated between its samples: refine the grid, warm start
+        log.info("%s: %s; refining to %d samples", what, out.message, 2 * prob.M - 1)
+        prob, z = _Problem(prob.client, prob.bc, opts, 2 * prob.M - 1), res.x
+    if prob.M > opts.samples:
+        out.message += f" (optimisation grid refined to {prob.M} samples)"
+    out._samples = prob.M
+    return out, res
+
+
 def solve_min_torque(
     client: PlanningClient,
     bc: BoundaryConditions,
@@ -475,20 +506,14 @@ def solve_min_torque(
         return failed
     prob = _Problem(client, bc, opts, opts.samples)
     x = np.asarray(x0, float).copy() if x0 is not None else _initial_x(prob, tf, guess)
-    iterations = 0
-    for level in range(opts.refine + 1):
-        res = _slsqp_min_torque(prob, x, tf, opts, phase)
-        iterations += res.nit
-        out = _finish(prob, res.x, tf, res, "min-torque", phase, t0, iterations)
-        if out.success or not res.success or level == opts.refine:
-            break
-        # converged on the grid, violated between its samples: refine the grid, warm start
-        log.info("%s min-torque tf=%.3f s: %s; refining to %d samples", phase, tf, out.message, 2 * prob.M - 1)
-        prob, x = _Problem(client, bc, opts, 2 * prob.M - 1), res.x
-    if prob.M > opts.samples:
-        out.message += f" (optimisation grid refined to {prob.M} samples)"
+    out, res = _solve_refining(
+        prob,
+        x,
+        lambda p, x: _slsqp_min_torque(p, x, tf, opts, phase),
+        lambda p, res, it: _finish(p, res.x, tf, res, "min-torque", phase, t0, it),
+        f"{phase} min-torque tf={tf:.3f} s",
+    )
     out._x = res.x  # warm start for a following solve
-    out._samples = prob.M
     log.info(
         "%s min-torque tf=%.3f s: J=%.5g, %s (%d it, %.2f s)",
         phase,
@@ -637,12 +662,11 @@ def solve_min_time(
                 client, bc, tf, options=replace(o, maxiter=opts.maxiter - o.maxiter), x0=r._x, phase=phase
             )
             iters += r.iterations
-        if r._feasible:
-            level = max(level, round(math.log2((r._samples - 1) / (opts.samples - 1))))
         tried.append((float(tf), bool(r._feasible)))
         if progress is not None:
             progress(tf, r._feasible)
         if r._feasible:
+            level = max(level, round(math.log2((r._samples - 1) / (opts.samples - 1))))
             warm = r._x
             if best is None or r.tf < best.tf:
                 best = r
@@ -686,10 +710,10 @@ def solve_min_time(
         else:
             lo = mid
     out = best
-    bound = f"no feasible trajectory found at {lo:.3f} s" if lo < best.tf else "search limit reached"
+    below = f"no feasible trajectory found at {lo:.3f} s" if lo < best.tf else "search limit reached"
     if out._converged:
         out.success = True
-        out.message = f"minimum time {out.tf:.3f} s ({bound}); {out.message}"
+        out.message = f"minimum time {out.tf:.3f} s ({below}); {out.message}"
     else:
         # the search found a feasible trajectory at best.tf; now the minimum-torque solution there
         o = replace(opts, samples=grid(level), refine=opts.refine - level)
@@ -697,21 +721,21 @@ def solve_min_time(
         iters += polish.iterations
         if polish.success:
             out = polish
-            out.message = f"minimum time {out.tf:.3f} s ({bound}); {out.message}"
+            out.message = f"minimum time {out.tf:.3f} s ({below}); {out.message}"
         elif best_converged is not None:
             # the shortest duration whose minimum-torque solve converged; not the minimum time
             out = best_converged
             out.success = True
             out.message = (
                 f"shortest converged duration {out.tf:.3f} s, not proven minimal: a feasible trajectory exists "
-                f"at {best.tf:.3f} s but its minimum-torque solve did not converge ({polish.message}); {bound}; "
+                f"at {best.tf:.3f} s but its minimum-torque solve did not converge ({polish.message}); {below}; "
                 f"{out.message}"
             )
         else:
             out = polish if polish._feasible else best
             out.success = False
             out.message = (
-                f"feasible at {out.tf:.3f} s ({bound}), but the minimum-torque solve did not converge: {polish.message}"
+                f"feasible at {out.tf:.3f} s ({below}), but the minimum-torque solve did not converge: {polish.message}"
             )
     if out.success and not out.active_constraints:
         # at a minimum time some limit must bind; none does, so the search went astray
@@ -790,18 +814,13 @@ def solve_min_time_direct(
         return failed
     prob = _Problem(client, bc, opts, opts.samples)
     x = np.asarray(x0, float).copy() if x0 is not None else _initial_x(prob, tf_guess, guess)
-    z = np.concatenate([x, [tf_guess]])
-    iterations = 0
-    for level in range(opts.refine + 1):
-        res = _slsqp_direct(prob, z, tf_guess, opts)
-        iterations += res.nit
-        out = _finish(prob, res.x[:-1], res.x[-1], res, "min-time-direct", phase, t0, iterations)
-        if out.success or not res.success or level == opts.refine:
-            break
-        log.info("%s min-time-direct: %s; refining to %d samples", phase, out.message, 2 * prob.M - 1)
-        prob, z = _Problem(client, bc, opts, 2 * prob.M - 1), res.x
-    if prob.M > opts.samples:
-        out.message += f" (optimisation grid refined to {prob.M} samples)"
+    out, res = _solve_refining(
+        prob,
+        np.concatenate([x, [tf_guess]]),
+        lambda p, z: _slsqp_direct(p, z, tf_guess, opts),
+        lambda p, res, it: _finish(p, res.x[:-1], res.x[-1], res, "min-time-direct", phase, t0, it),
+        f"{phase} min-time-direct",
+    )
     if out.success and not out.active_constraints:
         out.success = False
         out.message = f"not a minimum time: no limit is active at {out.tf:.3f} s; {out.message}"
