@@ -231,13 +231,16 @@ class ExcavatorPhaseClient:
         return area, share, spec.pump_count * qmax
 
     # -- task -------------------------------------------------------------------------
-    def _task(self, record: dict, swing: np.ndarray) -> PhaseTask:
+    def _task(self, record: dict, swing: np.ndarray, derivatives: bool = True) -> PhaseTask:
         if self.phase == "dig":
             # a filling bucket carries the swept soil as payload: only the overflow surcharges the FEE's wedge
             sm = self.soil.filling(self.model.bucket.capacity) if self.dig_fill else self.soil
 
             def force(states: np.ndarray):
-                Vs, dVs, dVs_dsw = swept_volume(sm.terrain, sm.width, states[:, :2], swing=swing, derivatives=True)
+                if derivatives:
+                    Vs, dVs, dVs_dsw = swept_volume(sm.terrain, sm.width, states[:, :2], swing=swing, derivatives=True)
+                else:  # the swept volume's derivatives are (M, M) blocks: O(M^2), not wanted without derivatives
+                    Vs, dVs, dVs_dsw = swept_volume(sm.terrain, sm.width, states[:, :2], swing=swing), None, None
                 F, dF, dF_dVs, dF_dsw = sm.force(states, Vs, swing)
                 record.update(Vs=Vs, dVs=dVs, dVs_dsw=dVs_dsw, dF_dVs=dF_dVs, dF_dsw=dF_dsw)
                 if self.dig_fill:
@@ -265,7 +268,7 @@ class ExcavatorPhaseClient:
         model, L = self.model, self.limits
         M = q.shape[0]
         record: dict = {}
-        traj = self._task(record, q[:, 0]).dynamics(model, q, v, a, derivatives=derivatives)
+        traj = self._task(record, q[:, 0], derivatives).dynamics(model, q, v, a, derivatives=derivatives)
         tau = traj.tau_a
         dtau_dQ = None
         dtau_dq = traj.dtau_dqa
