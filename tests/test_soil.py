@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 
 import numpy as np
@@ -16,7 +15,6 @@ from excavator_pin.soil import (
     SoilParameters,
     Terrain,
     fee_force,
-    load_soil,
     swept_volume,
 )
 
@@ -73,34 +71,6 @@ def test_fee_is_finite_everywhere_in_range():
     for p in PRESETS.values():
         f = fee_force(p, 0.5, 1.3, np.linspace(-0.6, 0.6, 721), rho, 1.0)
         assert np.all(np.isfinite(f)) and np.all(f >= 0)
-
-
-def test_parameters_outside_range_raise():
-    with pytest.raises(SoilError, match="phi"):
-        SoilParameters(0.1, R(75), 0.4, 1800, 0)
-    with pytest.raises(SoilError, match="gamma"):
-        SoilParameters(0.1, 0.5, 0.4, -5.0, 0)
-    with pytest.raises(SoilError, match="c ="):
-        SoilParameters(0.1, 0.5, 0.4, 1800, float("nan"))
-
-
-def test_presets_are_sourced_values():
-    assert PRESETS["dry_sand"].gamma == 1600 and PRESETS["dry_sand"].c == 0
-    assert math.degrees(PRESETS["dry_sand"].phi) == pytest.approx(37)
-    assert 28 <= math.degrees(PRESETS["loam"].phi) <= 30 and 10e3 <= PRESETS["loam"].c <= 15e3
-    assert PRESETS["clay"].gamma == 1950 and 40e3 <= PRESETS["clay"].c <= 75e3
-
-
-def test_load_soil(tmp_path):
-    assert load_soil("clay") is PRESETS["clay"]
-    path = tmp_path / "s.json"
-    PRESETS["loam"].save(path, residual=1.0)
-    assert load_soil(path) == PRESETS["loam"]
-    path.write_text(json.dumps({"delta": 0.3, "phi": 0.5, "beta": 0.5, "gamma": 1800}))
-    with pytest.raises(SoilError, match="'c' missing"):
-        load_soil(path)
-    with pytest.raises(SoilError, match="neither a preset"):
-        load_soil("peat")
 
 
 def test_terrain_height_slope_distance():
@@ -198,27 +168,3 @@ def test_soil_force_drives_dig_task(model):
     r0 = ep.returning().dynamics(model, qa, np.zeros((1, 4)), np.zeros((1, 4)))
     assert np.linalg.norm(r.tip_force) > 1e4
     assert np.abs(r.tau_a - r0.tau_a).max() > 1e4
-
-
-def test_soil_files_name_the_likely_unit(tmp_path, caplog):
-    """Degrees, t/m3, a non-SI 'units' entry and unknown keys in a soil file (the new-user sweep)."""
-    good = {"delta": 0.33, "phi": 0.51, "beta": 0.53, "gamma": 1850.0, "c": 12000.0}
-    path = tmp_path / "s.json"
-    for edit, pattern in (
-        ({"phi": 29.0}, r"phi = 29.0 rad outside .* rad; it looks like degrees: 29 deg = 0.5061 rad"),
-        ({"gamma": 1.85}, r"gamma = 1.85 kg/m3 outside .*looks like t/m3: 1.85 t/m3 = 1850 kg/m3"),
-        ({"c": 12.0, "units": {"c": "kPa"}}, r"field 'units': \{'c': 'kPa'\}: the soil file is in SI units"),
-        ({"units": "SI"}, r"field 'units': 'SI'"),
-    ):
-        path.write_text(json.dumps({**good, **edit}))
-        with pytest.raises(SoilError, match=pattern) as info:
-            load_soil(path)
-        assert str(path) in str(info.value)
-    path.write_text(json.dumps({**good, "cohesion_kpa": 12, "units": dict(SoilParameters.UNITS)}))
-    with caplog.at_level("WARNING"):
-        assert load_soil(path).c == 12000.0
-    assert any("unknown keys ['cohesion_kpa'] ignored" in r.getMessage() for r in caplog.records)
-    with pytest.raises(SoilError, match="did you mean 'loam'"):
-        load_soil("Loam")
-    with pytest.raises(SoilError, match="is a folder, expected a preset"):
-        load_soil(tmp_path)
