@@ -39,6 +39,8 @@ class Attempt:
         plan_cpu_s, sim_cpu_s, sim_wall_s: process CPU of planning (on the first attempt that uses the plan) and
             simulating, wall time of simulating (s); 0 when reused.
         reused: read back from an earlier run's work folder.
+        earlier_cpu_s: process CPU an earlier, interrupted run spent on what this attempt reused (its plan, on the
+            first attempt that uses it, and its simulation; s), as that run recorded it; 0 = nothing reused.
         simulation: the simulation summary's file name in the work folder (None = not simulated).
     """
 
@@ -59,6 +61,7 @@ class Attempt:
     sim_wall_s: float = 0.0
     reused: bool = False
     simulation: str | None = None
+    earlier_cpu_s: float = 0.0
 
     def line(self) -> str:
         """One line for progress and summaries."""
@@ -93,6 +96,7 @@ class ReserveSearch:
         model, script: the model's fingerprint and the script's path.
         plans, simulations: how many plans and simulations this run made (reused ones not counted).
         cpu_s, wall_s: process CPU and wall time of the run (s); loadavg: os.getloadavg() at start and end.
+            What earlier runs spent on the reused attempts is :attr:`earlier_cpu_s` (the attempts' sum).
     """
 
     mode: str
@@ -118,6 +122,11 @@ class ReserveSearch:
         return "tracked" if self.tracked else "FAILED"
 
     @property
+    def earlier_cpu_s(self) -> float:
+        """CPU (s) that earlier, interrupted runs spent on the attempts this run reused."""
+        return float(sum(a.earlier_cpu_s for a in self.attempts))
+
+    @property
     def best(self) -> Attempt | None:
         return self.attempts[self.chosen] if self.chosen is not None else None
 
@@ -130,6 +139,7 @@ class ReserveSearch:
             "reserve": best.reserves if best else None,
             "duration_s": best.duration if best else None,
             **d,
+            "earlier_cpu_s": self.earlier_cpu_s,
             "attempts": [asdict(a) for a in self.attempts],
         }
 
@@ -183,9 +193,14 @@ class ReserveSearch:
         out += ["  " + a.line() for a in self.attempts]
         for name, b in self.brackets.items():
             out.append(f"  bracket {name}: tracked at {b.get('tracked')}, failed at {b.get('failed')}")
-        out.append(
-            f"  {self.plans} plans, {self.simulations} simulations; CPU {self.cpu_s:.0f} s, wall {self.wall_s:.0f} s"
-        )
+        cost = f"  {self.plans} plans, {self.simulations} simulations; CPU {self.cpu_s:.0f} s, wall {self.wall_s:.0f} s"
+        reused = [a for a in self.attempts if a.reused or a.earlier_cpu_s > 0]
+        if reused:
+            cost += (
+                f" (this run; {len(reused)} attempts reused from an earlier run, which spent CPU "
+                f"{self.earlier_cpu_s:.0f} s on them)"
+            )
+        out.append(cost)
         return out
 
 

@@ -279,6 +279,8 @@ class _Runner:
             # a plan's CPU goes to the first attempt that uses it (so that the attempts' CPU adds up)
             "plan_cpu_s": 0.0 if meta.get("reused") or meta.get("counted") else float(meta.get("cpu_s", 0.0)),
         }
+        # what an earlier run spent on a plan read back from its folder (on the first attempt that uses it)
+        earlier = float(meta.get("cpu_s", 0.0)) if meta.get("reused") and not meta.get("counted") else 0.0
         meta["counted"] = True
         if bad:
             reason = "; ".join(f"{p.phase}: {_short(p.message, 200)}" for p in bad)
@@ -290,6 +292,7 @@ class _Runner:
                 reason=f"the planner failed at this reserve ({reason}); not a proof that no plan exists",
                 tracking={},
                 reused=bool(meta.get("reused")),
+                earlier_cpu_s=earlier,
             )
         else:
             sim_opt = replace(self.sim_opt, phases=None if phases == PHASE_ORDER else phases)
@@ -300,6 +303,7 @@ class _Runner:
             reused = saved is not None and saved.get("key") == key and isinstance(saved.get("summary"), dict)
             if reused:
                 d, cpu, wall = saved["summary"], 0.0, 0.0
+                earlier += float(saved.get("cpu_s", 0.0))
             else:
                 self._say(f"simulating {'+'.join(phases)} of the plan at reserve {_show(reserves)}")
                 cpu = time.process_time()
@@ -321,6 +325,7 @@ class _Runner:
                 sim_wall_s=wall,
                 reused=reused and bool(meta.get("reused")),
                 simulation=name,
+                earlier_cpu_s=earlier,
             )
         self.attempts.append(a)
         self.sims[memo] = a

@@ -87,6 +87,12 @@ def test_the_record_round_trips_and_a_rerun_reuses_every_attempt(model, searched
     again, plan = search_reserve(model, None, "min-time-direct", opt, workdir=work)
     assert again.plans == 0 and again.simulations == 0
     assert all(a.reused for a in again.attempts)
+    # ... and its record carries what the first run spent on them: each reused plan's CPU once, every simulation's
+    spent = sum(a.plan_cpu_s + a.sim_cpu_s for a in rec.attempts)
+    assert spent > 0 and again.earlier_cpu_s == pytest.approx(spent, rel=1e-9)
+    assert all(a.earlier_cpu_s == 0 for a in rec.attempts) and rec.earlier_cpu_s == 0
+    assert f"reused from an earlier run, which spent CPU {spent:.0f} s" in again.lines()[-1]
+    assert "reused" not in rec.lines()[-1]
     assert [(a.reserves, a.tracked, a.duration) for a in again.attempts] == [
         (a.reserves, a.tracked, a.duration) for a in rec.attempts
     ]
