@@ -417,8 +417,10 @@ def _summarise(model, plan, circ, opt, T, Y, control, finished, reasons, wall, n
     for name, (p, setting) in peaks.items():
         if p > setting:
             t_at, ph_at = where[name]
+            over = f"{(p - setting) / 1e3:.0f} kPa" if p - setting >= 0.5e3 else f"{p - setting:.0f} Pa"
             reasons.append(
-                f"{name} opened: peak {p / 1e6:.2f} MPa > setting {setting / 1e6:.2f} MPa at t = {t_at:.2f} s ({ph_at})"
+                f"{name} opened: peak {p / 1e6:.2f} MPa > setting {setting / 1e6:.2f} MPa (by {over}) "
+                f"at t = {t_at:.2f} s ({ph_at})"
             )
     return SimulationResult(
         t=T,
