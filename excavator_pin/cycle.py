@@ -148,6 +148,22 @@ class CycleResult:
             return ""
         return "; ".join(f"{p.phase}: {p.message}" for p in bad)
 
+    def minimised(self) -> dict:
+        """What the planner minimised: ``quantity``, ``value`` (None where not recorded) and ``unit`` (SI).
+
+        ``objective_s`` of :meth:`summary` is always the squared-torque integral; for a min-energy plan that is
+        a figure for comparison, and the minimised engine energy is the energy report's ``engine`` (J).
+        """
+        if self.mode.startswith("min-time"):
+            return {"quantity": "cycle duration", "value": self.duration, "unit": "s"}
+        if self.mode == "min-energy":
+            return {
+                "quantity": "engine energy through the circuit model (the energy report's engine energy)",
+                "value": self.energy.get("engine") if self.energy else None,
+                "unit": "J",
+            }
+        return {"quantity": "integral over the cycle of ||tau / tau_max||^2", "value": self.objective, "unit": "s"}
+
     def summary(self) -> dict:
         return {
             "mode": self.mode,
@@ -157,6 +173,7 @@ class CycleResult:
             "duration_s": self.duration,
             "objective_s": self.objective,
             "avg_sq_torque": self.avg_sq_torque,
+            "minimised": self.minimised(),
             "solve_time_s": float(sum(p.solve_time for p in self.phases)),
             "warnings": list(self.warnings),
             "provenance": self.provenance,

@@ -506,3 +506,7 @@ def test_min_energy_summary_says_what_was_minimised(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "min-energy cycle" in out and "energy: engine" in out
     assert "minimised: the engine energy above" in out
+    # result.json says so too: the minimised quantity is the engine energy of the energy report, in J
+    d = json.loads((tmp_path / "e" / "result.json").read_text())
+    assert d["minimised"]["unit"] == "J" and d["minimised"]["value"] == d["energy"]["engine"] > 0
+    assert d["objective_s"] == pytest.approx(d["avg_sq_torque"] * d["duration_s"])
