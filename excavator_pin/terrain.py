@@ -29,7 +29,8 @@ bilinear, 16 mm below the clearance between two samples 0.046 s apart, the
 dense re-check failed after two refinements; bicubic passes). The price is
 an overshoot next to abrupt steps (up to about 7 % of the step, as
 Catmull-Rom): use ``"linear"`` for walls and trenches. Profiles stay linear
-(as before), so put profile break points close together around a crest.
+(as before), so put profile break points close together around a crest. The
+interpolation formulas are :mod:`excavator_pin.heightgrid`.
 
 :meth:`TerrainSurface.surface` gives the height, gradient and Hessian at
 world (x, y); :meth:`TerrainSurface.section` the section at a swing angle,
@@ -59,6 +60,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ExcavatorPinError
+from .heightgrid import bicubic, bilinear, cell, cubic_nodes, subdivide
 
 __all__ = ["INTERPOLATIONS", "SoilError", "Terrain", "TerrainGrid", "TerrainSurface", "terrain_from_dict"]
 
@@ -293,52 +295,15 @@ class TerrainGrid(TerrainSurface):
         object.__setattr__(self, "y", gy)
         object.__setattr__(self, "z", z)
         if self.interpolation == "cubic":  # node slopes (three-point, 0 across the border) and cross slopes
-            fx = _node_slopes(gx, z, 1)
-            object.__setattr__(self, "_nodes", np.stack([z, fx, _node_slopes(gy, z, 0), _node_slopes(gy, fx, 0)]))
-
-    @staticmethod
-    def _cell(axis: np.ndarray, v: np.ndarray):
-        vc = np.clip(v, axis[0], axis[-1])
-        i = np.clip(np.searchsorted(axis, vc, side="right") - 1, 0, axis.size - 2)
-        step = axis[i + 1] - axis[i]
-        inside = (v >= axis[0]) & (v <= axis[-1])
-        return i, (vc - axis[i]) / step, np.where(inside, 1.0 / step, 0.0)
+            object.__setattr__(self, "_nodes", cubic_nodes(gx, gy, z))
 
     def surface(self, x, y, *, hessian: bool = False):
         x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
-        i, t, kx = self._cell(self.x, x)
-        j, u, ky = self._cell(self.y, y)
+        i, t, kx = cell(self.x, x)
+        j, u, ky = cell(self.y, y)
         if self.interpolation == "cubic":
-            return self._bicubic(i, t, kx, j, u, ky, hessian)
-        Z = self.z
-        z00, z10, z01, z11 = Z[j, i], Z[j, i + 1], Z[j + 1, i], Z[j + 1, i + 1]
-        a, b = z10 - z00, z01 - z00
-        cxy = z11 - z10 - z01 + z00
-        z = z00 + a * t + b * u + cxy * t * u
-        out = (z, kx * (a + cxy * u), ky * (b + cxy * t))
-        if not hessian:
-            return out
-        zero = np.zeros_like(z)
-        return (*out, zero, kx * ky * cxy, zero.copy())
-
-    def _bicubic(self, i, t, kx, j, u, ky, hessian: bool):
-        """Tensor-product cubic Hermite on the cells (i, j) at local (t, u) in [0, 1]."""
-        hx, hy = self.x[i + 1] - self.x[i], self.y[j + 1] - self.y[j]
-        bx, by = _hermite(t, hx), _hermite(u, hy)  # (3, 4, ...): value, d/dt, d2/dt2 of the 4 basis functions
-        # C[a, b]: a over (value at i, value at i+1, x slope at i, x slope at i+1), b the same in y
-        ia = np.stack([i, i + 1, i, i + 1])
-        jb = np.stack([j, j + 1, j, j + 1])
-        kind = np.array([[0, 0, 2, 2], [0, 0, 2, 2], [1, 1, 3, 3], [1, 1, 3, 3]])  # z, fx, fy, fxy
-        kind = kind.reshape(4, 4, *([1] * t.ndim))
-        C = self._nodes[kind, jb[None], ia[:, None]]
-
-        def comb(p, q):
-            return np.einsum("a...,ab...,b...->...", bx[p], C, by[q])
-
-        out = (comb(0, 0), kx * comb(1, 0), ky * comb(0, 1))
-        if not hessian:
-            return out
-        return (*out, kx * kx * comb(2, 0), kx * ky * comb(1, 1), ky * ky * comb(0, 2))
+            return bicubic(self.x, self.y, self._nodes, i, t, kx, j, u, ky, hessian)
+        return bilinear(self.z, i, t, kx, j, u, ky, hessian)
 
     @classmethod
     def from_csv(cls, path: str | Path, interpolation: str = "cubic") -> TerrainGrid:
@@ -389,7 +354,7 @@ class TerrainGrid(TerrainSurface):
         xs, ys = (np.unique(np.concatenate([[-H, H], a[(a > -H) & (a < H)]])) for a in (self.x, self.y))
         sub = 1 if self.interpolation == "linear" else max(1, min(4, int(400 / max(xs.size, ys.size))))
         if sub > 1:  # cubic cells are drawn with sub x sub quads inside the grid
-            xs, ys = (_subdivide(a, sub, g[0], g[-1]) for a, g in ((xs, self.x), (ys, self.y)))
+            xs, ys = (subdivide(a, sub, g[0], g[-1]) for a, g in ((xs, self.x), (ys, self.y)))
         nx, ny = xs.size, ys.size
         X, Y = np.meshgrid(xs, ys)
         XC, YC = np.meshgrid(0.5 * (xs[:-1] + xs[1:]), 0.5 * (ys[:-1] + ys[1:]))
@@ -402,39 +367,6 @@ class TerrainGrid(TerrainSurface):
             [np.stack([a, b, m], -1).reshape(-1, 3) for a, b in ((c00, c10), (c10, c11), (c11, c01), (c01, c00))]
         )
         return V, faces
-
-
-def _node_slopes(a: np.ndarray, Z: np.ndarray, axis: int) -> np.ndarray:
-    """Three-point slopes of Z along ``axis`` at the nodes ``a`` (exact for quadratics), 0 at both ends."""
-    Zm = np.moveaxis(Z, axis, 0)
-    h = np.diff(a).reshape(-1, *([1] * (Zm.ndim - 1)))
-    d = np.diff(Zm, axis=0) / h
-    out = np.zeros_like(Zm)
-    out[1:-1] = (h[1:] * d[:-1] + h[:-1] * d[1:]) / (h[:-1] + h[1:])
-    return np.moveaxis(out, 0, axis)
-
-
-def _hermite(t: np.ndarray, h: np.ndarray) -> np.ndarray:
-    """Cubic Hermite basis (value at 0, value at 1, slope at 0, slope at 1; slopes per unit of the
-    coordinate, cell width h) and its first two derivatives in t: shape (3, 4, ...)."""
-    t2, t3 = t * t, t * t * t
-    one = np.ones_like(t)
-    return np.array(
-        [
-            [2 * t3 - 3 * t2 + 1, 3 * t2 - 2 * t3, h * (t3 - 2 * t2 + t), h * (t3 - t2)],
-            [6 * t2 - 6 * t, 6 * t - 6 * t2, h * (3 * t2 - 4 * t + 1), h * (3 * t2 - 2 * t)],
-            [12 * t - 6 * one, 6 * one - 12 * t, h * (6 * t - 4), h * (6 * t - 2)],
-        ]
-    )
-
-
-def _subdivide(a: np.ndarray, sub: int, lo: float, hi: float) -> np.ndarray:
-    """The nodes a with sub - 1 extra points in each interval inside [lo, hi]."""
-    f = np.arange(sub) / sub
-    pts = [a[:-1, None] + f * np.diff(a)[:, None]]
-    inside = (a[:-1] >= lo) & (a[1:] <= hi)
-    extra = pts[0][inside].ravel()
-    return np.unique(np.concatenate([a, extra]))
 
 
 def terrain_from_dict(raw, base: str | Path | None = None) -> TerrainSurface:
