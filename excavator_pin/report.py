@@ -149,6 +149,8 @@ def _hydraulic_limits(model, result) -> dict:
             "relief_label": "relief",
             "flow": h.max_total_flow,
             "power": h.power_limit,
+            "swing_limit": model.swing.max_torque / model.swing.volume_per_radian,
+            "swing_limit_label": "swing torque limit / V",
         }
     from .circuitspec import circuit_spec
 
@@ -163,7 +165,22 @@ def _hydraulic_limits(model, result) -> dict:
         "pump_flow": spec.pump_flow_max(mode),
         "flow": spec.pump_count * spec.pump_flow_max(mode),
         "power": spec.hydraulic_power_limit(mode),
+        "mode": mode,
+        "swing_limit": spec.swing_relief,
+        "swing_limit_label": "swing relief",
     }
+
+
+def _swing_pressure(model, d: dict, hl: dict) -> np.ndarray:
+    """The swing motor's high-port pressure over the cycle (Pa, (M,)): the circuit's (back-pressure + the motor's
+    torque with its friction over V) for a circuit plan, ``|tau_swing| / V`` for Table 1."""
+    if hl["model"] == "circuit":
+        from .circuit import circuit_state
+
+        return circuit_state(model, d["tau_a"], d["qa_dot"], hl["mode"], d["qa"]).swing_high
+    from .hydraulics import swing_pressure
+
+    return swing_pressure(model, d["tau_a"][:, 0])
 
 
 #: relative tolerance of a limit exceedance drawn on the figures (the planner's dense re-check tolerance)
@@ -224,7 +241,8 @@ def plot_cycle(model, result, out_dir: str | Path, *, operator=None) -> list[Pat
     optimal vs the operator's when ``operator`` = (t, qa) or (t, qa, tau_a) is
     given), ``forces.png`` (cylinder forces and swing torque, with their
     capacities, and the operator's measured efforts when given),
-    ``pressures.png`` (head / rod pressures with the relief line),
+    ``pressures.png`` (head / rod pressures with the relief line, the swing motor's high port with the
+    swing relief, and with the circuit the pump pressures),
     ``flow_power.png`` (total pump flow and hydraulic power with their limits) and
     ``energy.png`` (engine, hydraulic and mechanical power over time through the
     circuit model, and where the engine energy of each phase and of the cycle goes:
@@ -305,7 +323,7 @@ def plot_cycle(model, result, out_dir: str | Path, *, operator=None) -> list[Pat
     save(fig, "forces.png", axes)
 
     npump = d["pump_pressure"].shape[1] if hl["model"] == "circuit" else 0
-    fig, axes = plt.subplots(3 + bool(npump), 1, figsize=(10, 7 + 2 * bool(npump)), dpi=100, sharex=True)
+    fig, axes = plt.subplots(4 + bool(npump), 1, figsize=(10, 9 + 2 * bool(npump)), dpi=100, sharex=True)
     Pl = hl["relief"]
     for i, ax in enumerate(axes[:3]):
         _shade_phases(ax, t, ph)
@@ -316,8 +334,17 @@ def plot_cycle(model, result, out_dir: str | Path, *, operator=None) -> list[Pat
         _mark_exceeding(ax, t, d["p_rod"][:, i] / 1e6, Pl / 1e6, label=i == 0 and n == 0)
         ax.set_ylabel(f"{model.cylinders[i].name} (MPa)")
         ax.grid(alpha=0.3)
+    ax = axes[3]
+    _shade_phases(ax, t, ph)
+    p_swing = _swing_pressure(model, d, hl) / 1e6
+    ax.plot(t, p_swing, color="tab:red", label="high port")
+    ax.axhline(hl["swing_limit"] / 1e6, color="k", ls=":", lw=1, label=hl["swing_limit_label"])
+    _mark_exceeding(ax, t, p_swing, hl["swing_limit"] / 1e6)
+    ax.set_ylabel("swing (MPa)")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper right", fontsize=8, ncol=2)
     if npump:
-        ax = axes[3]
+        ax = axes[4]
         _shade_phases(ax, t, ph)
         for j in range(npump):
             ax.plot(t, d["pump_pressure"][:, j] / 1e6, lw=1.0, label=f"pump {j + 1}")

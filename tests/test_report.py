@@ -63,3 +63,28 @@ def test_energy_figure_bars_close_on_the_bookkeeping(model, planned):
     # the time axis spans the cycle
     assert ax.get_xlim()[1] >= planned.duration
     plt.close(fig)
+
+
+def test_pressure_figure_has_the_swing_port_under_its_relief(model, planned):
+    """The swing panel (a swing relief violation has to be visible): the circuit's high-port pressure is the
+    motor's torque over V plus a non-negative back-pressure and friction term, and stays under the swing relief
+    in a plan that passed the dense re-check; Table 1's is |tau_swing| / V under the torque limit."""
+    from excavator_pin.report import _cycle_arrays, _hydraulic_limits, _swing_pressure
+
+    d = _cycle_arrays(planned)
+    hl = _hydraulic_limits(model, planned)
+    assert hl["model"] == "circuit" and planned.success
+    from excavator_pin.circuitspec import circuit_spec
+
+    spec = circuit_spec(model)
+    p = _swing_pressure(model, d, hl)
+    w = d["qa_dot"][:, 0]
+    motor = d["tau_a"][:, 0] + spec.swing_coulomb * np.tanh(w / 0.02) + spec.swing_viscous * w  # torque + friction
+    V = model.swing.volume_per_radian
+    assert p.shape == w.shape and np.all(p >= spec.return_pressure - 1.0)
+    excess = p - np.abs(motor) / V  # the return line's back-pressure: at least the tank line's, a few bar
+    assert np.all(excess >= spec.return_pressure - 1e3) and np.max(excess) < 0.1 * hl["swing_limit"]
+    assert np.max(p) <= hl["swing_limit"] * (1 + 1e-3)
+    torque_only = np.abs(d["tau_a"][:, 0]) / V
+    table1 = {"model": "table1", "swing_limit": model.swing.max_torque / model.swing.volume_per_radian}
+    assert np.array_equal(_swing_pressure(model, d, table1), torque_only)
