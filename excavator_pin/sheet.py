@@ -9,7 +9,10 @@ optional: ``[forces]`` (brochure breakout/crowd forces, for comparison), ``[pins
 circuit's parameters, copied into machine.toml: :mod:`excavator_pin.circuitspec`). Unknown
 tables and keys are refused, and so are values that cannot be meant (a length
 in mm, a pressure in bar, a power in kW, a swing speed in rpm, a reach the boom
-and arm cannot give, ...), with the likely fix in the message.
+and arm cannot give, ...), with the likely fix in the message. Each field's
+unit, plausible range and unit-mistake hint is :mod:`excavator_pin.sheetfields`
+(its names are re-exported here); this module reads the tables into a
+:class:`Sheet` and checks the relations between the figures.
 """
 
 from __future__ import annotations
@@ -22,7 +25,19 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ExcavatorPinError
+from .sheetfields import (
+    BODIES,
+    CYLINDER_FIELDS,
+    CYLINDERS,
+    PASSIVE_JOINTS,
+    PIN_POINTS,
+    REACH_KEYS,
+    REQUIRED_TABLES,
+    TABLES,
+    SheetError,
+    SheetReader,
+    mm_hint,
+)
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -30,138 +45,6 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 __all__ = ["BODIES", "PIN_POINTS", "Sheet", "SheetError", "read_sheet"]
-
-
-class SheetError(ExcavatorPinError):
-    """A machine sheet is invalid; the message names the file, table, key and what was expected."""
-
-
-#: planar pin points accepted in [pins] (B and C are the sheet's boom and arm lengths)
-PIN_POINTS = ("A", "D", "K", "E", "P", "Q", "U", "F", "T", "G")
-CYLINDERS = ("boom", "arm", "bucket")
-PASSIVE_JOINTS = (
-    "boom_pivot",
-    "arm_pivot",
-    "bucket_pivot",
-    "boom_cylinder_pivot",
-    "arm_cylinder_pivot",
-    "bucket_cylinder_pivot",
-    "side_link_pivot",
-    "h_link_pivot",
-)
-#: links whose mass properties [masses] may give
-BODIES = (
-    "undercarriage",
-    "upper_structure",
-    "boom",
-    "arm",
-    "bucket",
-    "side_link",
-    "h_link",
-    *(f"{c}_cylinder_{p}" for c in CYLINDERS for p in ("barrel", "rod")),
-)
-
-
-def _mm(v: float) -> str:
-    return f"looks like mm: give {v / 1000:g} m"
-
-
-#: the reach figure: the largest tip distance (at any height) or the one with the tip on the ground
-#: plane (what most brochures print); a sheet gives exactly one of them
-_REACH_KEYS = ("max_digging_reach", "max_digging_reach_at_ground")
-
-# key -> (required, unit, low, high, unit-mistake hint: (test, text) or None)
-_Spec = tuple[bool, str, float, float, Any]
-_NUM: dict[str, dict[str, _Spec]] = {
-    "machine": {
-        "operating_mass": (
-            True,
-            "kg",
-            500.0,
-            300e3,
-            (lambda v: v < 500, lambda v: f"looks like t: give {v * 1e3:g} kg"),
-        ),
-    },
-    "working_range": {
-        k: (k not in _REACH_KEYS, "m", lo, hi, (lambda v: v > 100, _mm))
-        for k, lo, hi in (
-            ("boom_length", 1.0, 15.0),
-            ("arm_length", 0.5, 8.0),
-            ("max_digging_reach", 2.0, 25.0),
-            ("max_digging_reach_at_ground", 2.0, 25.0),
-            ("max_digging_depth", 1.0, 20.0),
-            ("max_cutting_height", 2.0, 20.0),
-            ("max_dumping_height", 1.0, 15.0),
-        )
-    },
-    "bucket": {
-        "capacity": (True, "m3", 0.01, 10.0, (lambda v: v > 20, lambda v: f"looks like litres: give {v / 1e3:g} m3")),
-        "width": (True, "m", 0.2, 3.0, (lambda v: v > 100, _mm)),
-        "inner_width": (False, "m", 0.15, 3.0, (lambda v: v > 100, _mm)),
-        "struck_capacity": (False, "m3", 0.005, 10.0, None),
-        "soil_density": (False, "kg/m3", 800.0, 3000.0, (lambda v: v < 10, lambda v: f"looks like t/m3: {v * 1e3:g}")),
-    },
-    "hydraulics": {
-        "pump_count": (True, "", 1, 4, None),
-        "pump_flow": (
-            True,
-            "m3/s",
-            5e-5,
-            0.02,
-            (lambda v: v > 1, lambda v: f"looks like L/min: give {v / 60e3:.4g} m3/s"),
-        ),
-        "relief_pressure": (
-            True,
-            "Pa",
-            5e6,
-            6e7,
-            (
-                lambda v: v < 1e3,
-                lambda v: f"looks like MPa: give {v * 1e6:g} Pa" if v <= 60 else f"looks like bar: give {v * 1e5:g} Pa",
-            ),
-        ),
-        "engine_power": (True, "W", 3e3, 1e6, (lambda v: v < 2e3, lambda v: f"looks like kW: give {v * 1e3:g} W")),
-        "power_limit": (False, "W", 2e3, 1e6, (lambda v: v < 2e3, lambda v: f"looks like kW: give {v * 1e3:g} W")),
-    },
-    "swing": {
-        "speed": (
-            True,
-            "rad/s",
-            0.2,
-            2.5,
-            (lambda v: v > 2.5, lambda v: f"looks like rpm: give {v * 2 * math.pi / 60:.4g} rad/s"),
-        ),
-        "torque": (True, "N m", 1e3, 1e6, (lambda v: v < 1e3, lambda v: f"looks like kN m: give {v * 1e3:g} N m")),
-        "max_flow": (False, "m3/s", 5e-5, 0.05, (lambda v: v > 1, lambda v: f"looks like L/min: {v / 60e3:.4g} m3/s")),
-        "relief_pressure": (False, "Pa", 5e6, 6e7, (lambda v: v < 1e3, lambda v: f"looks like MPa/bar: {v:g}")),
-        "motor_displacement": (False, "m3/rev", 1e-6, 1e-3, (lambda v: v > 1e-2, lambda v: "looks like cm3: give m3")),
-        "reduction": (False, "", 5.0, 500.0, None),
-    },
-    "forces": {
-        k: (False, "N", 1e3, 1e6, (lambda v: v < 1e3, lambda v: f"looks like kN: give {v * 1e3:g} N"))
-        for k in ("bucket_digging_force", "arm_crowd_force")
-    },
-}
-_CYL: dict[str, _Spec] = {
-    "bore": (True, "m", 0.03, 0.4, (lambda v: v > 1, _mm)),
-    "rod": (True, "m", 0.015, 0.3, (lambda v: v > 1, _mm)),
-    "count": (True, "", 1, 3, None),
-    "max_flow": (False, "m3/s", 5e-5, 0.05, (lambda v: v > 1, lambda v: f"looks like L/min: {v / 60e3:.4g} m3/s")),
-}
-_TABLES = (
-    "machine",
-    "working_range",
-    "bucket",
-    "cylinders",
-    "hydraulics",
-    "swing",
-    "forces",
-    "pins",
-    "masses",
-    "circuit",
-)
-_REQUIRED = ("machine", "working_range", "bucket", "cylinders", "hydraulics", "swing")
-_INTEGER = {("hydraulics", "pump_count"), ("cylinders", "count")}
 
 
 @dataclass(frozen=True)
@@ -213,7 +96,7 @@ class Sheet:
     @property
     def figure_keys(self) -> tuple[str, str, str, str]:
         """The sheet keys of :attr:`targets`, in order (the reach key as the sheet gives it)."""
-        return (_REACH_KEYS[int(self.reach_at_ground)], "max_digging_depth", "max_cutting_height", "max_dumping_height")
+        return (REACH_KEYS[int(self.reach_at_ground)], "max_digging_depth", "max_cutting_height", "max_dumping_height")
 
     @property
     def targets(self) -> np.ndarray:
@@ -222,64 +105,7 @@ class Sheet:
         return np.array([w[k] for k in self.figure_keys])
 
 
-class _Reader:
-    def __init__(self, where: str):
-        self.where = where
-
-    def err(self, table: str, key: str | None, msg: str) -> SheetError:
-        at = f"[{table}]" + (f" {key}" if key else "")
-        return SheetError(f"{self.where}: {at}: {msg}")
-
-    def number(self, table: str, key: str, v: Any, spec: _Spec, name: str | None = None) -> float:
-        _, unit, lo, hi, hint = spec
-        shown = name or key
-        integer = (table, key) in _INTEGER
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise self.err(table, shown, f"expected a {'whole ' if integer else ''}number, got {v!r}")
-        if integer and v != int(v):
-            raise self.err(table, shown, f"expected a whole number, got {v!r}")
-        v = float(v)
-        if v <= 0:
-            raise self.err(table, shown, f"expected a positive number ({unit}), got {v:g}")
-        if hint is not None and hint[0](v):
-            raise self.err(table, shown, f"{v:g} {unit} {hint[1](v)}")
-        if not lo <= v <= hi:
-            raise self.err(table, shown, f"{v:g} {unit} is outside the plausible range {lo:g} .. {hi:g} {unit}")
-        return v
-
-    def table(self, raw: dict, name: str) -> dict:
-        t = raw.get(name, {})
-        if not isinstance(t, dict):
-            raise self.err(name, None, f"expected a table [{name}], got {t!r}")
-        return t
-
-    def numbers(self, raw: dict, name: str, extra: tuple[str, ...] = ()) -> dict[str, Any]:
-        t = self.table(raw, name)
-        spec = _NUM[name]
-        unknown = sorted(set(t) - set(spec) - set(extra))
-        if unknown:
-            raise self.err(name, None, f"unknown keys {unknown} (known: {', '.join([*spec, *extra])})")
-        out: dict[str, Any] = {}
-        for key, sp in spec.items():
-            if key not in t:
-                if sp[0]:
-                    raise self.err(name, key, f"missing ({sp[1] or 'number'})")
-                continue
-            out[key] = self.number(name, key, t[key], sp)
-        return out
-
-    def point(self, table: str, key: str, v: Any, n: int, metres: bool = True) -> np.ndarray:
-        ok = isinstance(v, list) and len(v) == n
-        ok = ok and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)
-        if not ok:
-            raise self.err(table, key, f"expected {n} finite numbers, got {v!r}")
-        arr = np.array(v, dtype=float)
-        if metres and np.any(np.abs(arr) > 50):
-            raise self.err(table, key, f"{v!r}: coordinates look like mm (give m)")
-        return arr
-
-
-def _pins(r: _Reader, raw: dict) -> dict[str, Any]:
+def _pins(r: SheetReader, raw: dict) -> dict[str, Any]:
     t = r.table(raw, "pins")
     lengths = tuple(f"{c}_cylinder" for c in CYLINDERS)
     known = (*PIN_POINTS, "side_link", "h_link", *lengths, "passive_limits")
@@ -299,7 +125,7 @@ def _pins(r: _Reader, raw: dict) -> dict[str, Any]:
             out["points"][k] = r.point("pins", k, t[k], 2)
     for k in ("side_link", "h_link"):
         if k in t:
-            out[k] = r.number("pins", k, t[k], (True, "m", 0.05, 3.0, (lambda v: v > 100, _mm)))
+            out[k] = r.number("pins", k, t[k], (True, "m", 0.05, 3.0, (lambda v: v > 100, mm_hint)))
     for k in lengths:
         if k in t:
             L = r.point("pins", k, t[k], 2)
@@ -320,7 +146,7 @@ def _pins(r: _Reader, raw: dict) -> dict[str, Any]:
     return out
 
 
-def _masses(r: _Reader, raw: dict) -> dict[str, dict[str, Any]]:
+def _masses(r: SheetReader, raw: dict) -> dict[str, dict[str, Any]]:
     t = r.table(raw, "masses")
     unknown = sorted(set(t) - set(BODIES))
     if unknown:
@@ -344,7 +170,7 @@ def _masses(r: _Reader, raw: dict) -> dict[str, dict[str, Any]]:
     return out
 
 
-def _circuit(r: _Reader, raw: dict) -> dict[str, Any]:
+def _circuit(r: SheetReader, raw: dict) -> dict[str, Any]:
     """``[circuit]``: ``model`` ("circuit" or "table1") and the keys of machine.toml's ``[circuit]``, copied
     there as given (their values are checked when the model's circuit is first used,
     :func:`excavator_pin.circuitspec.circuit_spec`)."""
@@ -384,11 +210,11 @@ def read_sheet(sheet: str | Path | dict) -> Sheet:
             raw = tomllib.loads(path.read_text())
         except tomllib.TOMLDecodeError as exc:
             raise SheetError(f"{path}: invalid TOML: {exc}") from None
-    r = _Reader(where)
-    unknown = sorted(set(raw) - set(_TABLES))
+    r = SheetReader(where)
+    unknown = sorted(set(raw) - set(TABLES))
     if unknown:
-        raise SheetError(f"{where}: unknown tables {unknown} (known: {', '.join(_TABLES)})")
-    for name in _REQUIRED:
+        raise SheetError(f"{where}: unknown tables {unknown} (known: {', '.join(TABLES)})")
+    for name in REQUIRED_TABLES:
         if name not in raw:
             raise SheetError(f"{where}: missing table [{name}]")
     mt = r.table(raw, "machine")
@@ -401,11 +227,11 @@ def read_sheet(sheet: str | Path | dict) -> Sheet:
         if not isinstance(val, str):
             raise r.err("machine", key, f"expected a string, got {val!r}")
     wr = r.numbers(raw, "working_range")
-    given = [k for k in _REACH_KEYS if k in wr]
+    given = [k for k in REACH_KEYS if k in wr]
     if len(given) != 1:
         raise r.err(
             "working_range",
-            _REACH_KEYS[0],
+            REACH_KEYS[0],
             "give exactly one of max_digging_reach (the largest tip distance from the swing axis, at any "
             "height) and max_digging_reach_at_ground (the largest with the tip on the ground plane, as most "
             f"brochures print it); got {'both' if given else 'neither'}",
@@ -431,11 +257,11 @@ def read_sheet(sheet: str | Path | dict) -> Sheet:
         v = ct.get(c)
         if not isinstance(v, dict):
             raise r.err("cylinders", c, "missing: expected { bore = m, rod = m, count = n }")
-        bad = sorted(set(v) - set(_CYL))
+        bad = sorted(set(v) - set(CYLINDER_FIELDS))
         if bad:
-            raise r.err("cylinders", c, f"unknown keys {bad} (known: {', '.join(_CYL)})")
+            raise r.err("cylinders", c, f"unknown keys {bad} (known: {', '.join(CYLINDER_FIELDS)})")
         cyl = {}
-        for k, sp in _CYL.items():
+        for k, sp in CYLINDER_FIELDS.items():
             if k not in v:
                 if sp[0]:
                     raise r.err("cylinders", f"{c}.{k}", f"missing ({sp[1] or 'number'})")
@@ -467,7 +293,7 @@ def read_sheet(sheet: str | Path | dict) -> Sheet:
     return sheet_obj
 
 
-def _cross_checks(r: _Reader, s: Sheet) -> list[str]:
+def _cross_checks(r: SheetReader, s: Sheet) -> list[str]:
     """Relations between figures that no real machine breaks (errors) or few do (warnings)."""
     w, b = s.working_range, s.bucket
     Lb, La = w["boom_length"], w["arm_length"]
