@@ -1,7 +1,10 @@
 """Loading and validating an excavator model: URDF tree + loop closures + machine spec.
 
-The format (the dataclasses, the tables and keys) is in :mod:`excavator_pin.specs`; the planar
-assembly in :mod:`excavator_pin.assembly`. The names this module used to define are re-exported.
+The format is in :mod:`excavator_pin.modelformat` (the tables and keys) and
+:mod:`excavator_pin.specs` (the dataclasses); the checks that need no geometry
+(unknown keys, roles, topology, contradicting hydraulic figures) in
+:mod:`excavator_pin.modelchecks`; the planar assembly in
+:mod:`excavator_pin.assembly`. The names this module used to define are re-exported.
 
 A model folder holds three files (see ``models/excavator_30t/README.md``):
 
@@ -22,7 +25,6 @@ from __future__ import annotations
 import logging
 import math
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -42,8 +44,9 @@ from .assembly import (  # noqa: F401  (re-exported: kinematics and others impor
 from .conventions import check_conventions
 from .errors import ModelError
 from .fields import PLAUSIBLE, _check_urdf_structure, _Fields, _read_toml  # noqa: F401  (re-exported)
+from .modelchecks import check_hydraulics, check_loop_keys, check_machine_keys, check_topology, read_roles
 from .planar import planar_mechanism
-from .specs import (
+from .specs import (  # noqa: F401  (re-exported: the format's names were defined here)
     CYLINDER_NAMES,
     FRAME_DEFAULTS,
     FRAME_ROLES,
@@ -93,122 +96,6 @@ def default_model_path() -> Path:
     )
 
 
-def _check_machine_keys(path: Path, machine: dict[str, Any]) -> None:
-    """Refuse unknown tables and keys in ``machine.toml``, naming the file, the table and the known keys."""
-    unknown = sorted(set(machine) - set(MACHINE_KEYS))
-    if unknown:
-        hint = ""
-        if {"dig", "lift", "dump", "return"} & set(unknown):
-            hint = "; this is a motion script: pass it as --script, and the model folder as --model"
-        raise ModelError(f"{path}: unknown tables {unknown} (known: {', '.join(MACHINE_KEYS)}){hint}")
-    for name, known in MACHINE_KEYS.items():
-        val = machine.get(name)
-        if val is None:
-            continue
-        if name == "cylinder":
-            if not isinstance(val, list) or not all(isinstance(t, dict) for t in val):
-                raise ModelError(f"{path}: cylinder must be an array of tables [[cylinder]], got {val!r}")
-            tables = [
-                (f"[[cylinder]] {k + 1}" + (f" ({t['name']!r})" if "name" in t else ""), t) for k, t in enumerate(val)
-            ]
-        elif not isinstance(val, dict):
-            raise ModelError(f"{path}: {name} must be a table [{name}], got {val!r}")
-        else:
-            tables = [(f"[{name}]", val)]
-        for where, table in tables:
-            bad = sorted(set(table) - set(known))
-            if bad:
-                raise ModelError(f"{path}: {where}: unknown keys {bad} (known: {', '.join(known)})")
-
-
-def _check_hydraulics(path: Path, h: HydraulicsSpec) -> None:
-    """Figures that contradict each other: more total flow than the pumps give, more power than the engine."""
-    pumps = h.pump_count * h.pump_flow
-    if h.max_total_flow > pumps * (1 + 1e-6):
-        raise ModelError(
-            f"{path}: [hydraulics] field 'max_total_flow': {h.max_total_flow:g} m3/s is more than the pumps deliver "
-            f"(pump_count {h.pump_count} x pump_flow {h.pump_flow:g} m3/s = {pumps:g} m3/s)"
-        )
-    if h.engine_power > 0 and h.power_limit > h.engine_power * (1 + 1e-6):
-        raise ModelError(
-            f"{path}: [hydraulics] field 'power_limit': {h.power_limit:g} W of hydraulic power is more than the "
-            f"engine's {h.engine_power:g} W (engine_power)"
-        )
-
-
-def _check_loop_keys(path: Path, doc: dict[str, Any]) -> None:
-    """Refuse unknown tables and keys in ``loops.toml``."""
-    unknown = sorted(set(doc) - set(LOOP_KEYS))
-    if unknown:
-        raise ModelError(f"{path}: unknown tables {unknown} (known: [closure], [[loop]])")
-    if not isinstance(doc.get("closure", {}), dict):
-        raise ModelError(f"{path}: closure must be a table [closure]")
-    loops = doc.get("loop", [])
-    if not isinstance(loops, list) or not all(isinstance(t, dict) for t in loops):
-        raise ModelError(f"{path}: loop must be an array of tables [[loop]]")
-    tables = [("[closure]", doc.get("closure", {}), LOOP_KEYS["closure"])] + [
-        (f"[[loop]] {k + 1}" + (f" ({t['name']!r})" if "name" in t else ""), t, LOOP_KEYS["loop"])
-        for k, t in enumerate(loops)
-    ]
-    for where, table, known in tables:
-        bad = sorted(set(table) - set(known))
-        if bad:
-            raise ModelError(f"{path}: {where}: unknown keys {bad} (known: {', '.join(known)})")
-
-
-def _read_roles(machine_path: Path, machine: dict[str, Any], loops_path: Path) -> dict[str, str]:
-    """``[roles]`` of ``machine.toml``: role -> the URDF's name, every joint role of :data:`TOPOLOGY`
-    (default: the role's name) and the frame roles given (the others are resolved by the caller)."""
-    raw = machine.get("roles", {})
-    for key, val in raw.items():
-        if not isinstance(val, str) or not val:
-            raise ModelError(f"{machine_path}: [roles] field {key!r}: expected a name (a string), got {val!r}")
-    roles = {r: raw.get(r, r) for r in TOPOLOGY}
-    seen: dict[str, str] = {}
-    for r, name in roles.items():
-        if name in seen:
-            raise ModelError(
-                f"{machine_path}: [roles] joint {name!r} is given two roles, {seen[name]!r} and {r!r}"
-                + ("" if name in raw.values() else f" ({name!r} is the default name of role {name!r})")
-            )
-        seen[name] = r
-    roles.update({r: raw[r] for r in FRAME_ROLES if r in raw})
-    return roles
-
-
-def _check_topology(urdf_path: Path, machine_path: Path, model: pin.Model, roles: dict[str, str]) -> None:
-    """The tree must have the backhoe topology :data:`TOPOLOGY` in the names of ``roles``; names what differs."""
-    missing = [
-        f"{roles[r]!r}" + (f" (role {r})" if roles[r] != r else "")
-        for r in TOPOLOGY
-        if not model.existJointName(roles[r])
-    ]
-    if missing:
-        raise ModelError(
-            f"{urdf_path}: joints {', '.join(missing)} of the excavator topology are missing "
-            f"(name your joints for the roles in [roles] of {machine_path.name})"
-        )
-    role_of = {roles[r]: r for r in TOPOLOGY}
-
-    def describe(name: str | None) -> str:
-        if name is None:
-            return "the root link"
-        role = role_of.get(name)
-        if role is None:
-            return f"joint {name!r} (no role)"
-        return f"joint {name!r}" + (f" (role {role})" if role != name else "")
-
-    for r, parent in TOPOLOGY.items():
-        pj = model.parents[model.getJointId(roles[r])]
-        got = None if pj == 0 else model.names[pj]
-        want = None if parent is None else roles[parent]
-        if got != want:
-            raise ModelError(
-                f"{urdf_path}: not the backhoe topology: {describe(roles[r])} hangs from {describe(got)}, "
-                f"expected {describe(want)}"
-            )
-
-
 def load_model(path: str | Path | None = None) -> ExcavatorModel:
     """Load and validate an excavator model.
 
@@ -243,7 +130,7 @@ def load_model(path: str | Path | None = None) -> ExcavatorModel:
         else:
             folder, machine_path = p.parent, p
     machine = _read_toml(machine_path)
-    _check_machine_keys(machine_path, machine)
+    check_machine_keys(machine_path, machine)
     mt = _Fields(machine_path, machine.get("machine", {}), "machine")
     if "machine" not in machine:
         raise ModelError(f"{machine_path}: missing table [machine]")
@@ -263,13 +150,13 @@ def load_model(path: str | Path | None = None) -> ExcavatorModel:
                 "(use 'revolute' with limits, not 'continuous')"
             )
 
-    roles = _read_roles(machine_path, machine, loops_path)
+    roles = read_roles(machine_path, machine, loops_path)
 
     # ---- loops ---------------------------------------------------------------
     if not loops_path.is_file():
         raise ModelError(f"{loops_path}: loop file not found (named by {machine_path} [machine] loops)")
     loops_doc = _read_toml(loops_path)
-    _check_loop_keys(loops_path, loops_doc)
+    check_loop_keys(loops_path, loops_doc)
     ct = _Fields(loops_path, loops_doc.get("closure", {}), "closure")
     plane_link = ct.string("plane_link", roles.get("plane_link", FRAME_DEFAULTS["plane_link"]))
     if "plane_link" in roles and plane_link != roles["plane_link"]:
@@ -334,7 +221,7 @@ def load_model(path: str | Path | None = None) -> ExcavatorModel:
             f"{n_moving} joints leave {n_moving - nc} degrees of freedom, but {machine_path.name} names "
             f"{len(actuated)} actuated joints"
         )
-    _check_topology(urdf_path, machine_path, model, roles)
+    check_topology(urdf_path, machine_path, model, roles)
     want = [roles[r] for r in ("swing", "boom_cylinder", "arm_cylinder", "bucket_cylinder")]
     if list(actuated) != want:
         raise ModelError(
@@ -366,7 +253,7 @@ def load_model(path: str | Path | None = None) -> ExcavatorModel:
         motor_displacement=st.plausible("swing", "motor_displacement"),
         reduction=st.plausible("swing", "reduction"),
     )
-    _check_hydraulics(machine_path, hydraulics)
+    check_hydraulics(machine_path, hydraulics)
     if swing.joint != actuated[0]:
         raise ModelError(f"{machine_path}: [swing] joint {swing.joint!r} must be the first actuated joint")
     raw_cyl = machine.get("cylinder", [])
