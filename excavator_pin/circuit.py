@@ -77,7 +77,6 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -97,6 +96,7 @@ from .circuitref import (
     _subsets,
 )
 from .circuitspec import FUNCTIONS, CircuitSpec, circuit_spec
+from .circuitstate import CircuitState, actuator_flows, build_state, kernel_values
 from .errors import ExcavatorPinError
 from .flowsharing import share_flows
 from .specs import ExcavatorModel
@@ -124,45 +124,6 @@ class CircuitConstraints(NamedTuple):
     d_dqa: np.ndarray
     names: list[str]
     kinds: list[str]
-
-
-@dataclass(frozen=True)
-class CircuitState:
-    """The circuit's steady state per sample (SI units; leading shape ``...`` of the inputs).
-
-    Attributes:
-        p_head, p_rod: (..., 3) chamber pressures (Pa gauge).
-        p_inlet: (..., 3) inlet-side pressure of each cylinder (the side the pump feeds), Pa.
-        swing_dp: (...) swing motor pressure difference ``tau_h / V`` (Pa, signed); swing_high: its high port.
-        function_flow: (..., 7) pump flow each function of :data:`FUNCTIONS` draws (m^3/s).
-        regen_flow: (..., 7) flow regenerated from outlet to inlet (m^3/s).
-        tank_flow: (..., 7) outlet flow to tank (m^3/s); outlet_pressure: (..., 7) its pressure (Pa).
-        inlet_pressure: (..., 7) each function's inlet pressure (Pa).
-        pump_pressure, pump_flow: (..., n) per pump (Pa, m^3/s; the demands routed to balance the pumps).
-        hydraulic_power: (...) ``sum p_j Q_j`` (W); shaft_power: the pumps' input power (W);
-        pump_torque: (...) their input torque (N m) at the mode's speed.
-        friction: (..., 4) friction effort of each actuator (N m, N), opposing the motion.
-        ratios, names: the constraint rows (as :func:`circuit_constraints`).
-    """
-
-    p_head: np.ndarray
-    p_rod: np.ndarray
-    p_inlet: np.ndarray
-    swing_dp: np.ndarray
-    swing_high: np.ndarray
-    function_flow: np.ndarray
-    regen_flow: np.ndarray
-    tank_flow: np.ndarray
-    outlet_pressure: np.ndarray
-    inlet_pressure: np.ndarray
-    pump_pressure: np.ndarray
-    pump_flow: np.ndarray
-    hydraulic_power: np.ndarray
-    shaft_power: np.ndarray
-    pump_torque: np.ndarray
-    friction: np.ndarray
-    ratios: np.ndarray
-    names: list[str]
 
 
 def _inputs(model: ExcavatorModel, tau_a, qa_dot, qa):
@@ -218,12 +179,6 @@ def circuit_constraints(
         out = table1_constraints(model, tau_a, qa_dot)
         return out if derivatives else out._replace(d_dtau=None, d_dqa_dot=None, d_dqa=None)
     return circuit_evaluation(model, tau_a, qa_dot, mode, qa, derivatives=derivatives)[0]
-
-
-def actuator_flows(state: CircuitState) -> np.ndarray:
-    """Pump flow each actuator draws (..., 4) (swing, boom, arm, bucket; m^3/s): its two functions' flows."""
-    f = state.function_flow
-    return np.stack([f[..., 6], f[..., 0] + f[..., 1], f[..., 2] + f[..., 3], f[..., 4] + f[..., 5]], axis=-1)
 
 
 def table1_constraints(model: ExcavatorModel, tau_a: np.ndarray, qa_dot: np.ndarray) -> CircuitConstraints:
@@ -284,28 +239,6 @@ def table1_constraints(model: ExcavatorModel, tau_a: np.ndarray, qa_dot: np.ndar
     names += ["hydraulic power"] * 15 + ["swing +", "swing -"]
     kinds += ["power"] * 15 + ["swing_speed"] * 2
     return CircuitConstraints(ratios, d_dtau, d_dv, np.zeros_like(d_dv), names, kinds)
-
-
-def _balanced(spec: CircuitSpec, flows: dict[str, np.ndarray]) -> np.ndarray:
-    """Pump flows (M, n) with the merged functions' demand routed to balance the pumps."""
-    n = spec.pump_count
-    M = next(iter(flows.values())).shape[0]
-    Q = np.zeros((M, n))
-    shared = np.zeros(M)
-    for f in FUNCTIONS:
-        p = spec.pumps[f]
-        if len(p) == 1:
-            Q[:, p[0]] += flows[f]
-        elif n == 2:
-            shared += flows[f]
-        else:
-            for j in p:
-                Q[:, j] += flows[f] / len(p)
-    if n == 2:
-        total = Q.sum(axis=1) + shared
-        q1 = np.clip(total / 2, Q[:, 0], Q[:, 0] + shared)
-        Q = np.column_stack([q1, total - q1])
-    return Q
 
 
 def circuit_state(
@@ -403,7 +336,7 @@ def circuit_evaluation_lazy(
 
     def state() -> CircuitState:
         if not built:
-            built.append(_state(spec, mode, lead, _kernel_values(S), R, names))
+            built.append(build_state(spec, mode, lead, kernel_values(S), R, names))
         return built[0]
 
     return cc, state
@@ -411,33 +344,6 @@ def circuit_evaluation_lazy(
 
 #: the kernel's optional outputs not asked for (0 rows), and no row derivatives
 _NO_OUTPUT, _NO_G = np.zeros((0, 0, 0)), np.zeros((0, 0, 0, 0))
-
-
-def _kernel_values(S: np.ndarray) -> dict:
-    """The state values (name -> (M, ...) views) of the kernel's state array ``S``."""
-    from .kernels import circuit as kc
-
-    F = len(FUNCTIONS)
-    cols = {
-        key: S[:, off : off + F]
-        for key, off in (
-            ("flow", kc.S_FLOW),
-            ("regen", kc.S_REGEN),
-            ("tank", kc.S_TANK),
-            ("p_out", kc.S_POUT),
-            ("p_in", kc.S_PIN),
-        )
-    }
-    return {
-        "p_head": S[:, kc.S_PHEAD : kc.S_PHEAD + 3],
-        "p_rod": S[:, kc.S_PROD : kc.S_PROD + 3],
-        "p_main": S[:, kc.S_PMAIN : kc.S_PMAIN + 3],
-        "swing_dp": S[:, kc.S_DP],
-        "swing_high": S[:, kc.S_HIGH],
-        "fric": S[:, kc.S_FRIC : kc.S_FRIC + 4],
-        "pump_p": S[:, kc.S_PUMP :],
-        **cols,
-    }
 
 
 def _pack(model: ExcavatorModel, spec: CircuitSpec, mode: str) -> tuple:
@@ -480,41 +386,6 @@ def _pack(model: ExcavatorModel, spec: CircuitSpec, mode: str) -> tuple:
     return out
 
 
-def _state(spec: CircuitSpec, mode: str, lead: tuple, ev: dict, ratios: np.ndarray, names: list[str]) -> CircuitState:
-    """The :class:`CircuitState` of the evaluated values ``ev`` (arrays, per sample)."""
-
-    def shape(x: np.ndarray, *tail: int) -> np.ndarray:
-        return np.ascontiguousarray(x).reshape(*lead, *tail)
-
-    flows = {f: ev["flow"][:, i] for i, f in enumerate(FUNCTIONS)}
-    pump_p = ev["pump_p"]
-    pump_q = _balanced(spec, flows)
-    hyd = (pump_p * pump_q).sum(axis=1)
-    omega = spec.engine_speed[mode]
-    shaft = hyd / (spec.eta_v * spec.eta_hm)
-    F = len(FUNCTIONS)
-    return CircuitState(
-        p_head=shape(ev["p_head"], 3),
-        p_rod=shape(ev["p_rod"], 3),
-        p_inlet=shape(ev["p_main"], 3),
-        swing_dp=shape(ev["swing_dp"]),
-        swing_high=shape(ev["swing_high"]),
-        function_flow=shape(ev["flow"], F),
-        regen_flow=shape(ev["regen"], F),
-        tank_flow=shape(ev["tank"], F),
-        outlet_pressure=shape(ev["p_out"], F),
-        inlet_pressure=shape(ev["p_in"], F),
-        pump_pressure=shape(pump_p, spec.pump_count),
-        pump_flow=shape(pump_q, spec.pump_count),
-        hydraulic_power=shape(hyd),
-        shaft_power=shape(shaft),
-        pump_torque=shape(shaft / omega),
-        friction=shape(ev["fric"], 4),
-        ratios=shape(ratios, len(names)),
-        names=names,
-    )
-
-
 def _reference_evaluation(
     model: ExcavatorModel,
     tau_a: np.ndarray,
@@ -540,7 +411,7 @@ def _reference_evaluation(
     keys = ("p_head", "p_rod", "p_main", "swing_dp", "swing_high", "fric", "flow", "regen", "tank", "p_out", "p_in")
     values = {key: ev[key].v for key in keys}
     values["pump_p"] = np.stack([p.v for p in ev["pump_p"]], axis=1)
-    return cc, _state(spec, mode, lead, values, rows.v, names)
+    return cc, build_state(spec, mode, lead, values, rows.v, names)
 
 
 def function_of(actuator: int, rate: float) -> str:
