@@ -18,8 +18,9 @@ Phases chain: each phase starts where the previous one ends (a given ``start``
 must agree). :func:`load_script` refuses what cannot be meant (unknown keys,
 degrees where radians are expected, a truck on the machine, a dump beside the
 truck, a dig that must sweep more than the bucket holds, ...) and records
-what is suspicious but possible in ``MotionScript.warnings``. Planning is in
-:mod:`excavator_pin.cycle`.
+what is suspicious but possible in ``MotionScript.warnings``. The poses and the
+constraint overrides are checked by :mod:`excavator_pin.scriptvalues` (its
+names re-exported here). Planning is in :mod:`excavator_pin.cycle`.
 
 Units: SI (m, rad, s, m^3, kg, N, Pa, W).
 """
@@ -36,10 +37,11 @@ import numpy as np
 
 from .circuitspec import MODES as WORK_MODES
 from .constraints import Limits
-from .errors import ExcavatorPinError, PoseError
-from .kinematics import bucket_pose, inverse_bucket_pose
+from .errors import ExcavatorPinError
+from .kinematics import bucket_pose
 from .model import ExcavatorModel
 from .planner import PlannerOptions
+from .scriptvalues import OVERRIDE_RANGE, OVERRIDES, ScriptError, check_overrides, script_pose  # noqa: F401
 from .soil import SoilParameters, TerrainSurface, load_soil, terrain_from_dict
 from .truck import Truck, machine_footprint, offset_from_box, placement_problems
 
@@ -57,22 +59,8 @@ DUMP_TOLERANCE = 0.1
 MAX_DIG_START_DEPTH = 0.5
 #: the longest phase duration (s) a script may give (a longer one is a unit mistake, e.g. ms)
 MAX_TF = 600.0
-#: a [constraints] override of a machine figure outside this factor of the machine's own value is refused
-OVERRIDE_RANGE = (1e-2, 3.0)
-#: the machine figure, unit and the units often given instead, for each overridable limit
-_OVERRIDES = {
-    "relief_pressure": ("Pa", (("bar", 1e5), ("MPa", 1e6), ("kgf/cm2", 98066.5), ("psi", 6894.757))),
-    "swing_torque": ("N m", (("kN m", 1e3),)),
-    "max_total_flow": ("m3/s", (("L/min", 1e-3 / 60), ("L/s", 1e-3))),
-    "power_limit": ("W", (("kW", 1e3), ("hp", 745.7))),
-    "swing_speed": ("rad/s", (("rpm", 2 * math.pi / 60), ("deg/s", math.pi / 180))),
-}
 
 log = logging.getLogger(__name__)
-
-
-class ScriptError(ExcavatorPinError):
-    """A motion script is invalid; the message names the file, table and field."""
 
 
 @dataclass(frozen=True)
@@ -141,120 +129,6 @@ class MotionScript:
 def default_script_path(model: ExcavatorModel) -> Path:
     """The default cycle script shipped next to the model (``cycle.toml``)."""
     return model.folder / "cycle.toml"
-
-
-def _radians(value: float, where: str, name: str, warnings: list[str], what: str) -> float:
-    """An angle given in rad, checked for degrees.
-
-    ``|value| > 2 pi`` is refused (it looks like degrees: no angle needs more
-    than a full turn). ``pi < |value| <= 2 pi`` is taken modulo 2 pi into
-    [-pi, pi] with a warning (``what`` says what that means), except within
-    1e-3 rad of pi (a rounded pi), which is clipped silently.
-    """
-    deg = f"{value:g} deg = {math.radians(value):.4f} rad"
-    if abs(value) > 2 * math.pi:
-        raise ScriptError(f"{where}: {name} = {value:g} looks like degrees; give radians ({deg})")
-    if abs(value) <= math.pi + 1e-3:
-        return max(-math.pi, min(math.pi, value))
-    wrapped = value - math.copysign(2 * math.pi, value)
-    warnings.append(
-        f"{where}: {name} = {value:g} rad is outside -pi .. pi; taken as {wrapped:.4f} rad ({what}). "
-        f"If you meant degrees: {deg}"
-    )
-    return wrapped
-
-
-def _pose(model: ExcavatorModel, raw, where: str, warnings: list[str] | None = None) -> np.ndarray:
-    """qa (4,) of a script pose (a table {x, z, angle, swing} or {qa = [...]}); appends to ``warnings``."""
-    warnings = [] if warnings is None else warnings
-    if not isinstance(raw, dict):
-        raise ScriptError(f"{where}: expected a table {{x, z, angle, swing}} or {{qa = [...]}}, got {raw!r}")
-    if "qa" in raw:
-        extra = sorted(set(raw) - {"qa"})
-        if extra:
-            raise ScriptError(f"{where}: give either qa = [...] or x, z, angle, swing, not both (also got {extra})")
-        try:
-            qa = np.asarray(raw["qa"], dtype=float)
-        except (TypeError, ValueError):
-            raise ScriptError(f"{where}: qa must be {model.na} numbers, got {raw['qa']!r}") from None
-        if qa.shape != (model.na,) or not np.all(np.isfinite(qa)):
-            raise ScriptError(f"{where}: qa must be {model.na} finite numbers, got {raw['qa']!r}")
-        if abs(qa[0]) > 2 * math.pi:
-            raise ScriptError(
-                f"{where}: qa[0] (swing) = {qa[0]:g} looks like degrees; give radians "
-                f"({qa[0]:g} deg = {math.radians(qa[0]):.4f} rad)"
-            )
-        lo, hi = model.qa_lower, model.qa_upper
-        if np.any(qa < lo) or np.any(qa > hi):
-            hint = ""
-            if np.any(qa[1:] > 100 * hi[1:]):
-                hint = "; the strokes look like mm: give m"
-            k = int(np.flatnonzero((qa < lo) | (qa > hi))[0])
-            what = "swing (rad)" if k == 0 else f"{model.cylinders[k - 1].name} stroke (m)"
-            raise ScriptError(
-                f"{where}: qa[{k}], the {what}, = {qa[k]:g} is outside {lo[k]:.6g} .. {hi[k]:.6g} "
-                f"(qa {qa.tolist()}){hint}"
-            )
-        return qa
-    unknown = sorted(set(raw) - {"x", "z", "angle", "swing"})
-    if unknown:
-        raise ScriptError(f"{where}: unknown keys {unknown} (known: x, z, angle, swing, or qa)")
-    missing = [k for k in ("x", "z", "angle") if k not in raw]
-    if missing:
-        raise ScriptError(f"{where}: missing {missing} (or give qa = [...])")
-    text = {k: v for k, v in raw.items() if isinstance(v, bool) or not isinstance(v, (int, float))}
-    if text:
-        raise ScriptError(
-            f"{where}: {', '.join(f'{k} = {v!r}' for k, v in text.items())}: expected numbers without quotes "
-            "(x, z in m; angle, swing in rad)"
-        )
-    vals = [float(raw["x"]), float(raw["z"]), float(raw["angle"]), float(raw.get("swing", 0.0))]
-    if not all(math.isfinite(v) for v in vals):
-        raise ScriptError(f"{where}: x, z, angle, swing must be finite, got {vals}")
-    vals[2] = _radians(vals[2], where, "angle", warnings, "the same bucket orientation")
-    vals[3] = _radians(vals[3], where, "swing", warnings, "the same direction, reached by swinging the other way")
-    try:
-        return inverse_bucket_pose(model, vals)
-    except PoseError as exc:
-        hint = "; x and z are in m (they look like mm)" if max(abs(vals[0]), abs(vals[1])) > 100 else ""
-        raise ScriptError(f"{where}: unreachable pose: {exc}{hint}") from None
-
-
-def _check_overrides(model: ExcavatorModel, lim: Limits, where: str, warnings: list[str]) -> None:
-    """A [constraints] override far from the machine's own figure is a unit mistake; above it, a warning."""
-    own = {
-        "relief_pressure": model.hydraulics.relief_pressure,
-        "swing_torque": model.swing.max_torque,
-        "max_total_flow": model.hydraulics.max_total_flow,
-        "power_limit": model.hydraulics.power_limit,
-        "swing_speed": model.swing.max_speed,
-    }
-    lo, hi = OVERRIDE_RANGE
-    for key, (unit, alternatives) in _OVERRIDES.items():
-        v = getattr(lim, key)
-        if v is None:
-            continue
-        ref = own[key]
-        if not lo * ref <= v <= hi * ref:
-            # the unit that brings it nearest to the machine's own figure
-            fits = [(abs(math.log(v * f / ref)), name, f) for name, f in alternatives if lo * ref <= v * f <= hi * ref]
-            hint = ""
-            if fits:
-                _, name, f = min(fits)
-                hint = f"; it looks like {name} ({v:g} {name} = {v * f:.4g} {unit})"
-            raise ScriptError(
-                f"{where} {key} = {v:g} {unit} is {v / ref:.3g} x the machine's own {ref:g} {unit} "
-                f"({model.name}); SI units: {unit}{hint}"
-            )
-        if v > ref * (1 + 1e-9):
-            msg = (
-                f"{where} {key} = {v:g} {unit} is above the machine's own {ref:g} {unit} ({model.name}): "
-                "the plan may ask for more than the machine can give"
-            )
-            if msg not in warnings:
-                warnings.append(msg)
-    if lim.flow_scale > hi:
-        raise ScriptError(f"{where} flow_scale = {lim.flow_scale:g}: expected a factor (1 = as specified), <= {hi:g}")
 
 
 def _check_dig_start(model: ExcavatorModel, path: Path, terrain: TerrainSurface, dig: PhaseSpec) -> None:
@@ -396,7 +270,7 @@ def load_script(model: ExcavatorModel, path: str | Path | None = None) -> Motion
             lim = Limits(**{k: float(v) for k, v in table.items()})
         except ExcavatorPinError as exc:
             raise ScriptError(f"{path}: [{where}]: {exc}") from None
-        _check_overrides(model, lim, f"{path}: [{where}]", warnings)
+        check_overrides(model, lim, f"{path}: [{where}]", warnings)
         cap = model.bucket.capacity
         if lim.min_volume is not None and lim.min_volume > cap * (1 + 1e-9):
             raise ScriptError(
@@ -418,9 +292,9 @@ def load_script(model: ExcavatorModel, path: str | Path | None = None) -> Motion
             raise ScriptError(f"{path}: [{name}] unknown fields {bad}")
         if "end" not in t:
             raise ScriptError(f"{path}: [{name}] field 'end' missing")
-        end = _pose(model, t["end"], f"{path}: [{name}] end", warnings)
+        end = script_pose(model, t["end"], f"{path}: [{name}] end", warnings)
         if "start" in t:
-            start = _pose(model, t["start"], f"{path}: [{name}] start", warnings)
+            start = script_pose(model, t["start"], f"{path}: [{name}] start", warnings)
             if prev_end is not None and np.max(np.abs(start - prev_end)) > 1e-3:
                 raise ScriptError(
                     f"{path}: [{name}] start does not match [{phases[-1].name}] end (qa {np.round(start, 4).tolist()} "
@@ -434,7 +308,7 @@ def load_script(model: ExcavatorModel, path: str | Path | None = None) -> Motion
         if not isinstance(via_raw, list):
             raise ScriptError(f"{path}: [{name}] via must be a list of poses")
         via = np.array(
-            [_pose(model, v, f"{path}: [{name}] via[{i}]", warnings) for i, v in enumerate(via_raw)]
+            [script_pose(model, v, f"{path}: [{name}] via[{i}]", warnings) for i, v in enumerate(via_raw)]
         ).reshape(-1, model.na)
         tf = t.get("tf", 4.0)
         if isinstance(tf, bool) or not isinstance(tf, (int, float)) or not (tf > 0 and math.isfinite(tf)):
