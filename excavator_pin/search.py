@@ -12,21 +12,30 @@ duration (a truck behind the machine). Here:
   trajectory is the proof. A start that already holds them at tf (time-scaled)
   proves tf without a solve.
 * **Infeasible** at tf only when the minimum-torque solves from every start
-  fail: the shortest feasible duration's trajectory, the direct formulation's
-  and the cold start (the script's guess or the quintic blend), each
-  time-scaled to tf (with zero boundary velocities and accelerations the free
-  control points stay the same). Durations below the client's rigorous lower
-  bound ``min_duration`` are infeasible without a solve.
+  fail: the shortest feasible duration's trajectory and each direct
+  formulation's (below), time-scaled to tf (with zero boundary velocities
+  and accelerations the free control points stay the same), and the cold
+  start (the script's guess or the quintic blend) unless a direct solve
+  from the cold start converged: that solve already looked for shorter
+  durations from there, and stopped at its own minimum (at or above the
+  bracket's upper end). Durations below the client's rigorous lower bound
+  ``min_duration`` are infeasible without a solve.
 * **Bracket.** The direct formulation
-  (:func:`~excavator_pin.planner.solve_min_time_direct`) runs first. Its
-  duration, re-checked, is a feasible upper end; the search steps down from
-  it by ``tf_tol`` (doubling the step while it stays feasible) until a
-  duration is infeasible, then bisects, and stops as soon as the bracket is
-  within ``tf_tol``. So the result is never longer than the direct one, and a
-  shorter one means the direct formulation stopped at a local minimum (the
-  message says so). Without a direct result (it failed, or the boundary
-  velocities are not zero) the paper's bracketing by factors 0.8 / 1.25 from
-  the script's tf finds the bracket, and the message says it was not
+  (:func:`~excavator_pin.planner.solve_min_time_direct`) runs first, from
+  the script's start, and again from the cold start time-scaled to
+  :data:`COLD_DIRECT` x its duration (its minima are local: on the default
+  dig the first stops at 2.343 s, the second at 2.287 s). The shorter of
+  the two that holds the margin, re-checked, is a feasible upper end; the
+  search steps down from it by factors ``(1 - tf_tol)^n``, n = 1, 2, 4, ...
+  (at most :data:`_MAX_STEP` in one step) while it stays feasible, until a
+  duration is infeasible, then bisects geometrically, and stops as soon as
+  the bracket is within ``tf_tol`` (one judged duration when the direct
+  result is the minimum). So the result is never longer than the direct
+  one, and a shorter one means the direct formulation from the script's
+  start stopped at a local minimum (the message says so and which start
+  found it). Without a direct result (both failed, or the boundary
+  velocities are not zero) the paper's bracketing by factors 0.8 / 1.25
+  from the script's tf finds the bracket, and the message says it was not
   bracketed.
 * **Result.** The shortest feasible duration is solved to convergence (full
   ``maxiter``) from its trajectory. If that solve does not converge, the
@@ -57,6 +66,16 @@ __all__ = ["solve_min_time"]
 
 #: the largest step (fraction of tf) of the descent from the direct result
 _MAX_STEP = 0.2
+#: the bracket's second direct solve starts from the cold start time-scaled to this fraction of the first
+#: one's duration (of ``tf_guess`` if the first failed); None = only the first. Over the 12 scenario
+#: scripts (48 phases) this start found a shorter minimum than the script's in 10 phases with the circuit
+#: hydraulics (the dig of 8 scripts: 2.287 s against 2.343 s) and 1 with Table 1, a longer one in 3 and
+#: 1 (< 0.3 %), the first solve's in the rest; the shorter of the two brackets the search
+COLD_DIRECT: float | None = 0.9
+#: two direct results are the same minimum when their durations agree to this (relative) and their free
+#: control points to DUPLICATE_X (rad, m): one of them is a start, not both
+DUPLICATE_TF = 1e-7
+DUPLICATE_X = 1e-5
 
 
 class _NotSolved:
@@ -77,7 +96,9 @@ class _Search:
         self.extra = np.zeros(0)  # samples added by the solves so far (s in (0, 1)), kept for the next ones
         self.best: PhaseResult | None = None  # shortest feasible
         self.best_converged: PhaseResult | None = None  # shortest converged and feasible
-        self.direct_x: np.ndarray | None = None
+        # distinct direct results holding the margin, the shortest first: (name, x, tf)
+        self.directs: list[tuple[str, np.ndarray, float]] = []
+        self.cold_covered = False  # a direct solve from the cold start converged (holding the margin)
         self.failed_starts: dict[float, list[str]] = {}  # infeasible tf -> the starts that failed there
         # a rigorous lower bound on tf from the client (e.g. flow limits), if it has one
         self.bound = float(client.min_duration(bc.q0, bc.q1)) if hasattr(client, "min_duration") else 0.0
@@ -98,12 +119,12 @@ class _Search:
 
     def starts(self) -> list[tuple[str, np.ndarray | None]]:
         out: list[tuple[str, np.ndarray | None]] = []
-        shortest = None if self.best is None else self.best._x
-        if shortest is not None and not (self.direct_x is not None and np.array_equal(shortest, self.direct_x)):
-            out.append(("the shortest feasible duration's trajectory", shortest))
-        if self.direct_x is not None:
-            out.append(("the direct formulation's", self.direct_x))
-        out.append(("the cold start", None))
+        if self.best is not None and not any(_same(self.best._x, self.best.tf, x, tf) for _, x, tf in self.directs):
+            out.append(("the shortest feasible duration's trajectory", self.best._x))
+        for name, x, _ in self.directs:
+            out.append((name, x))
+        if not self.cold_covered:
+            out.append(("the cold start", None))
         return out
 
     def as_is(self, tf: float, x: np.ndarray) -> PhaseResult:
@@ -207,7 +228,8 @@ def solve_min_time(
 
     Returns:
         A :class:`~excavator_pin.recheck.PhaseResult` (mode "min-time"); ``evaluations``
-        lists every (tf, feasible) judged (the direct result's first). A fixed end pose
+        lists every (tf, feasible) judged (the direct results' first: from the
+        script's start, then from the cold start). A fixed end pose
         that breaks a limit, no feasible duration up to about 20 x ``tf_guess``, or a
         result at which no limit is active give ``success = False`` with the reason.
     """
@@ -219,26 +241,30 @@ def solve_min_time(
     S = _Search(client, bc, opts, guess, phase, progress)
     zero_bc = all(v is None or not np.any(np.asarray(v) != 0) for v in (bc.v0, bc.v1, bc.a0, bc.a1))
     skip = direct is False
+    labels = {"phase": phase, "start_label": start_label, "end_label": end_label}
+    given = direct is not None and direct is not True and not skip
     if skip:
         direct = None
-    elif direct is not None and direct is not True:
+    elif given:
         direct = copy.copy(direct)  # the caller's result stays as it is
     elif zero_bc:
-        direct = solve_min_time_direct(
-            client, bc, tf_guess, options=opts, guess=guess, phase=phase, start_label=start_label, end_label=end_label
-        )
+        direct = solve_min_time_direct(client, bc, tf_guess, options=opts, guess=guess, **labels)
         S.iters += direct.iterations
     else:
         direct = None
+    cold, tf_cold = None, math.nan  # the second direct solve, from the cold start
+    if direct is not None and COLD_DIRECT:
+        holds = getattr(direct, "_holds_margin", False)
+        tf_cold = COLD_DIRECT * (direct.tf if holds else float(tf_guess))
+        cold = solve_min_time_direct(client, bc, tf_cold, options=opts, guess=guess, **labels)
+        S.iters += cold.iterations
     lo = hi = None
+    found = _bracket(S, direct, cold)
     if skip:
         bracket = "not bracketed: the direct formulation was not asked for"
-    elif direct is not None and getattr(direct, "_holds_margin", False):
-        S.direct_x = direct._x
-        S.accept(direct)
-        S.record(direct.tf, True)
-        hi = direct.tf
-        bracket = f"bracketed by the direct formulation's {direct.tf:.3f} s"
+    elif found:
+        hi = S.best.tf
+        bracket = _bracket_text(S, direct, cold, tf_cold, "given" if given else "from the script's start")
     elif direct is not None and getattr(direct, "_feasible", False):
         bracket = (
             f"not bracketed: the direct formulation's {direct.tf:.3f} s holds the limits but not the "
@@ -254,10 +280,11 @@ def solve_min_time(
         return hi - lo <= tol * hi * (1.0 + 1e-9)
 
     if hi is not None:
-        # step down from the direct result until a duration is infeasible
-        step = tol
+        # step down from the direct result by (1 - tol)^n, n = 1, 2, 4, ..., until a duration is infeasible:
+        # the bracket is then (1 - tol)^n wide, which n/2, n/4, ... geometric bisections close to 1 - tol
+        n = 1
         for _ in range(30):
-            t = hi * (1.0 - step)
+            t = hi * (1.0 - tol) ** n
             if t < S.bound:
                 lo = S.bound
                 S.failed_starts[lo] = []  # no solve: nothing is shorter than the bound
@@ -265,7 +292,9 @@ def solve_min_time(
             if S.judge(t) is None:
                 lo = t
                 break
-            hi, step = t, min(2.0 * step, _MAX_STEP)
+            hi = t
+            if (1.0 - tol) ** (2 * n) >= 1.0 - _MAX_STEP:
+                n *= 2
         else:
             lo = hi
     else:
@@ -299,7 +328,7 @@ def solve_min_time(
                 out.iterations, out.solve_time, out.evaluations = S.iters, time.perf_counter() - t0, S.tried
                 return out
     while not narrow(lo, hi):
-        mid = 0.5 * (lo + hi)
+        mid = math.sqrt(lo * hi)  # geometric: the bracket's ratio halves in the exponent
         if S.judge(mid) is not None:
             hi = mid
         else:
@@ -321,8 +350,65 @@ def solve_min_time(
     out.solve_time = time.perf_counter() - t0
     out.evaluations = S.tried
     # the direct bracket's BFGS matrix (free control points and tf): a library polish starts from it
-    out._direct_hessian = getattr(direct, "_hessian", None) if direct is not None else None
+    out._direct_hessian = getattr(_shortest_direct(direct, cold) or direct, "_hessian", None)
     return out
+
+
+def _same(x, tf: float, y, tf_y: float) -> bool:
+    """Whether two trajectories (free control points, duration s) are one minimum (:data:`DUPLICATE_TF`)."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    return abs(tf - tf_y) <= DUPLICATE_TF * tf_y and x.shape == y.shape and np.max(np.abs(x - y)) <= DUPLICATE_X
+
+
+def _holds(r) -> bool:
+    return r is not None and bool(getattr(r, "_holds_margin", False))
+
+
+def _shortest_direct(direct, cold):
+    """The shorter of the two direct results that hold the margin (the first on a tie), or None."""
+    held = [r for r in (direct, cold) if _holds(r)]
+    return min(held, key=lambda r: r.tf) if held else None
+
+
+def _bracket(S: _Search, direct, cold) -> bool:
+    """Accept the direct results that hold the margin as feasible durations and starts; True if any does.
+
+    The second is a start of its own only if it is not the first's minimum again (durations within
+    :data:`DUPLICATE_TF`, control points within :data:`DUPLICATE_X`). A converged solve from the cold start
+    stands for the cold start in the later judgements (:meth:`_Search.starts`).
+    """
+    for r, name in ((direct, "the direct formulation's"), (cold, "the direct formulation's from the cold start")):
+        if not _holds(r):
+            continue
+        x = np.asarray(r._x, float)
+        S.accept(r)
+        S.record(r.tf, True)
+        if not any(_same(x, r.tf, y, tf) for _, y, tf in S.directs):
+            S.directs.append((name, x, r.tf))
+    S.directs.sort(key=lambda d: d[2])  # the shortest first
+    S.cold_covered = _holds(cold)
+    return bool(S.directs)
+
+
+def _bracket_text(S: _Search, direct, cold, tf_cold: float, start: str) -> str:
+    """How the bracket's upper end was found, for the message."""
+    if not _holds(cold):
+        why = "" if cold is None else f"; from the cold start at {tf_cold:.3f} s it did not hold the limits"
+        return f"bracketed by the direct formulation's {direct.tf:.3f} s{why}"
+    if not _holds(direct):
+        return (
+            f"bracketed by the direct formulation's {cold.tf:.3f} s from the cold start at {tf_cold:.3f} s "
+            f"(the first, {start}, did not hold the limits)"
+        )
+    if len(S.directs) == 1:
+        return (
+            f"bracketed by the direct formulation's {direct.tf:.3f} s ({start}, and the same minimum "
+            f"from the cold start at {tf_cold:.3f} s)"
+        )
+    return (
+        f"bracketed by the direct formulation's {direct.tf:.3f} s ({start}) and {cold.tf:.3f} s (from "
+        f"the cold start at {tf_cold:.3f} s)"
+    )
 
 
 def _cold_x(S: _Search, tf: float) -> np.ndarray:
@@ -340,9 +426,9 @@ def _result(S: _Search, direct: PhaseResult | None, lo: float, bracket: str) -> 
             below = f"no feasible trajectory found at {lo:.3f} s" + (f" from {', '.join(who)}" if who else "")
     else:
         below = "search limit reached"
-    if direct is not None and best.tf < direct.tf * (1.0 - opts.tf_tol) and getattr(direct, "_holds_margin", False):
+    if direct is not None and best.tf < direct.tf * (1.0 - opts.tf_tol) and _holds(direct):
         pct = 100 * (1 - best.tf / direct.tf)
-        bracket += f"; {pct:.1f} % shorter (the direct formulation stopped at a local minimum)"
+        bracket += f"; {pct:.1f} % shorter than the first (the direct formulation stopped at a local minimum)"
     why = f"{below}; {bracket}"
     if best.success and best.mode == "min-torque":
         best.message = f"minimum time {best.tf:.3f} s ({why}); {best.message}"
@@ -357,12 +443,12 @@ def _result(S: _Search, direct: PhaseResult | None, lo: float, bracket: str) -> 
     if polish.success:
         polish.message = f"minimum time {polish.tf:.3f} s ({why}); {polish.message}"
         return polish
-    if best is direct and direct.success:
-        direct.message = (
-            f"minimum time {direct.tf:.3f} s ({why}); the trajectory is the direct formulation's (the "
-            f"minimum-torque solve at this duration did not converge: {polish.message}); {direct.message}"
+    if getattr(best, "mode", "") == "min-time-direct" and best.success:
+        best.message = (
+            f"minimum time {best.tf:.3f} s ({why}); the trajectory is the direct formulation's (the "
+            f"minimum-torque solve at this duration did not converge: {polish.message}); {best.message}"
         )
-        return direct
+        return best
     if S.best_converged is not None:
         out = S.best_converged
         out.success = True

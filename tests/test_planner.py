@@ -320,12 +320,14 @@ def test_min_time_search_does_not_take_a_local_failure_for_infeasibility(monkeyp
     succeeds down to 2.5 s: the search must try it before calling a duration infeasible."""
     import types
 
-    se, bc, calls = _stub_search(monkeypatch, 2.5, 2.5)
     direct = types.SimpleNamespace(
         tf=3.2, iterations=5, _samples=31, _feasible=True, _holds_margin=True, _converged=True, success=True,
         _x=np.full(3, -1.0), constraint_ratios={"stub": 0.99}, active_constraints=["stub"], message="direct",
         mode="min-time-direct",
     )  # fmt: skip
+    # the bracket's second direct solve (from the cold start) fails here, so the cold start is a start of its own
+    failed = types.SimpleNamespace(**{**vars(direct), "_holds_margin": False, "_feasible": False, "success": False})
+    se, bc, calls = _stub_search(monkeypatch, 2.5, 2.5, direct=failed)
     fake = se.solve_min_torque
 
     def picky(client, bc, tf, *, options, guess=None, x0=None, phase="", stall=0, extra_samples=None):
@@ -343,6 +345,77 @@ def test_min_time_search_does_not_take_a_local_failure_for_infeasibility(monkeyp
     bad = [tf for tf, ok in r.evaluations if not ok]
     assert bad and all(sum(1 for t, _, _ in calls if t == tf) == 3 for tf in bad)
     assert direct.message == "direct"  # the caller's result is left alone
+
+
+def _stub_direct(tf, x0, **kw):
+    import types
+
+    fields = dict(
+        tf=tf, iterations=5, _samples=31, _feasible=True, _holds_margin=True, _converged=True, success=True,
+        _x=np.full(3, x0), constraint_ratios={"stub": 0.99}, active_constraints=["stub"], message=f"direct {tf}",
+        mode="min-time-direct",
+    )  # fmt: skip
+    return types.SimpleNamespace(**{**fields, **kw})
+
+
+def test_min_time_brackets_with_the_shorter_of_two_direct_minima(monkeypatch):
+    """The direct formulation from the script's start stops at a local minimum (3.2 s); from the cold start,
+    time-scaled to COLD_DIRECT x that, it finds 2.6 s. The search brackets with the shorter, says which start
+    found it, and judges a duration infeasible only after the solves from both direct trajectories fail; the
+    cold start is not solved again (the direct solve from it stands for it)."""
+    true_min = 2.55
+    first = _stub_direct(3.2, -1.0)
+    seen = []
+
+    def cold_direct(client, bc, tf, **kw):
+        seen.append(tf)
+        return _stub_direct(2.6, -2.0)
+
+    se, bc, calls = _stub_search(monkeypatch, true_min, true_min)
+    monkeypatch.setattr(se, "solve_min_time_direct", cold_direct)
+    opts = PlannerOptions(tf_tol=0.01)
+    r = se.solve_min_time(object(), bc, 5.0, options=opts, direct=first)
+    assert seen == [pytest.approx(se.COLD_DIRECT * 3.2)]
+    assert r.success and true_min <= r.tf <= 2.6, r.message
+    assert "3.200 s (given) and 2.600 s (from the cold start at 2.880 s)" in r.message
+    assert "local minimum" in r.message
+    assert r.evaluations[:2] == [(3.2, True), (2.6, True)]
+    bad = [tf for tf, ok in r.evaluations if not ok]
+    assert bad and max(bad) >= r.tf * (1 - opts.tf_tol) * (1 - 1e-12)  # within the tolerance, and no closer
+    for tf in bad:
+        starts = {x for t, _, x in calls if t == tf}
+        assert {-1.0, -2.0} <= starts and None not in starts  # both direct trajectories, not the cold start
+
+
+def test_min_time_search_judges_one_duration_when_the_direct_result_is_the_minimum(monkeypatch):
+    """Both direct solves reach the same minimum, which is the true one: the search judges tf (1 - tf_tol)
+    once, from that trajectory (one start, not two copies of it), and stops."""
+    se, bc, calls = _stub_search(monkeypatch, 3.2, 3.2, direct=_stub_direct(3.2 * (1 + 1e-9), -1.0))
+    opts = PlannerOptions(tf_tol=0.01)
+    r = se.solve_min_time(object(), bc, 5.0, options=opts, direct=_stub_direct(3.2, -1.0))
+    assert r.success and r.tf == pytest.approx(3.2), r.message
+    assert "the same minimum from the cold start" in r.message
+    assert [ok for _, ok in r.evaluations] == [True, True, False]
+    assert r.evaluations[2][0] == pytest.approx(3.2 * (1 - opts.tf_tol))
+    below = [c for c in calls if c[0] < 3.2]
+    assert [x for _, _, x in below] == [-1.0]
+
+
+def test_min_time_steps_down_geometrically_and_closes_the_bracket_by_geometric_bisection(monkeypatch):
+    """From a direct result 30 % above the true minimum: steps of (1 - tol)^n, n = 1, 2, 4, 8, 16 (capped at
+    _MAX_STEP), then halving the exponent, so the final bracket is exactly (1 - tol) wide."""
+    se, bc, _ = _stub_search(monkeypatch, 2.5, 2.5, direct=_stub_direct(3.25, -1.0))
+    tol = 0.01
+    r = se.solve_min_time(object(), bc, 5.0, options=PlannerOptions(tf_tol=tol), direct=_stub_direct(3.25, -1.0))
+    assert r.success and 2.5 <= r.tf <= 2.5 / (1 - tol), r.message
+    judged = [tf for tf, _ in r.evaluations[2:]]
+    exps = np.log(np.array(judged) / 3.25) / np.log(1 - tol)
+    # the descent: cumulative exponents 1, 3, 7, 15, 31 (the first infeasible), then bisection 23, 19|27, ...
+    assert np.allclose(exps[:5], [1, 3, 7, 15, 31])
+    assert np.allclose(exps, np.round(exps), atol=1e-6)  # every judged duration is 3.25 (1 - tol)^k
+    assert len(judged) == 5 + 4  # 16 = 2^4: four bisections
+    lo = max(tf for tf, ok in r.evaluations if not ok and tf < r.tf)
+    assert lo == pytest.approx(r.tf * (1 - tol))
 
 
 def test_min_time_refuses_end_poses_that_break_a_limit(return_setup):
