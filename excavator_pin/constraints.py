@@ -75,7 +75,7 @@ from .errors import ExcavatorPinError
 from .hydraulics import actuator_capacity, cylinder_pressures, pump_flows, total_power
 from .limits import Limits
 from .model import ExcavatorModel
-from .problem import Constraint, Evaluation, _LazyExtra
+from .problem import Between, Constraint, Evaluation, _LazyExtra
 from .soil import SoilModel, Terrain, TerrainSurface, swept_volume
 from .tasks import PhaseTask, digging, dumping, returning, soil_payload
 from .truck import Truck, truck_clearance
@@ -109,6 +109,40 @@ def _circuit_extra(state) -> dict:
         "pump_pressure": st.pump_pressure,
         "pump_flow": st.pump_flow,
     }
+
+
+def _truck_between(
+    truck: Truck,
+    pts: np.ndarray,
+    dpts: np.ndarray | None,
+    swing: np.ndarray,
+    labels: list[str],
+    W: np.ndarray,
+    derivatives: bool,
+) -> list[Between]:
+    """The ``truck`` rows between the samples (:attr:`~excavator_pin.problem.Evaluation.between`).
+
+    The outline points (M, K, 2) in the arm plane and the swing angle (M,) are
+    interpolated from the samples with ``W`` (P, M), and the truck clearance is
+    evaluated there: the bucket's path over the truck's edge between two
+    samples, which the samples alone miss (a peak of several cm between the
+    samples of the default lift). Features per outline point: r, z, swing.
+    ``dpts`` (M, K, 2, na): the points' derivatives (None for values only).
+    """
+    M, K = pts.shape[:2]
+    P = W.shape[0]
+    rz = (W @ pts.reshape(M, 2 * K)).reshape(P, K, 2)
+    th = (W @ swing)[:, None]
+    c, dc_dr, dc_dz, dc_dth = truck_clearance(truck, rz[..., 0], rz[..., 1], th)
+    if not derivatives:
+        return [Between("truck", 1.0 - c, labels=labels)]
+    if dpts is None:
+        raise ExcavatorPinError("truck rows between the samples: derivatives asked of a values-only evaluation")
+    d_point = -np.stack([dc_dr, dc_dz, np.broadcast_to(dc_dth, c.shape)], axis=-1)  # (P, K, 3)
+    d_feature = np.zeros((M, K, 3, dpts.shape[-1]))
+    d_feature[:, :, :2, :] = dpts
+    d_feature[:, :, 2, 0] = 1.0  # the swing angle is the first coordinate
+    return [Between("truck", 1.0 - c, d_point, d_feature, labels)]
 
 
 class ExcavatorPhaseClient:
@@ -347,6 +381,7 @@ class ExcavatorPhaseClient:
             cons.append(
                 Constraint("soil_volume", np.array([2.0 - Vs[-1] / L.min_volume]), d_Q=d_Q, labels=["swept volume"])
             )
+        between = None
         if self.truck is not None:  # in every phase, the dig included (the truck is not dug)
             c, dc_dr, dc_dz, dc_dth = truck_clearance(self.truck, pts[..., 0], pts[..., 1], q[:, 0:1])
             extra["truck_clearance"] = c
@@ -356,6 +391,7 @@ class ExcavatorPhaseClient:
                 d_q[:, :, 0] -= dc_dth
             labels = [f"outline point {j} over the truck" for j in range(c.shape[1])]
             cons.append(Constraint("truck", 1.0 - c, d_q=d_q, labels=labels, unit="m"))
+            between = functools.partial(_truck_between, self.truck, pts, dpts, q[:, 0], labels)
         if circ is None:  # Table 1: the unloaded side at 0 Pa, flows A v, power sum max(tau v, 0)
             p_head, p_rod = cylinder_pressures(model, tau[:, 1:])
             extra.update(p_head=p_head, p_rod=p_rod, flow=pump_flows(model, v), power_total=total_power(tau, v))
@@ -371,6 +407,7 @@ class ExcavatorPhaseClient:
             dtau_dQ=dtau_dQ,
             constraints=cons,
             extra=extra,
+            between=between,
         )
 
     # -- hydraulic rows -------------------------------------------------------------------

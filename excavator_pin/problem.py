@@ -10,12 +10,13 @@ that must stay <= 1 (value / limit). The excavator phases
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 
-__all__ = ["Constraint", "Evaluation", "PlanningClient"]
+__all__ = ["Between", "Constraint", "Evaluation", "PlanningClient"]
 
 
 @dataclass
@@ -67,6 +68,35 @@ class Constraint:
 
 
 @dataclass
+class Between:
+    """Positional constraint ratios at P times between the samples, from quantities interpolated in time.
+
+    Written by an evaluation's :attr:`Evaluation.between` hook: each of the k
+    components depends on F geometric features (e.g. an outline point's two
+    coordinates in the arm plane and the swing angle), known at the M samples;
+    at each point p the client interpolates them from the samples,
+    ``f_p = sum_m W[p, m] f_m``, and evaluates the component there exactly. The
+    derivatives are then exact for that interpolant: d ratio[p, j] / d q_m =
+    ``W[p, m] * d_point[p, j] @ d_feature[m, j]``.
+
+    Attributes:
+        name: the sample constraint it stands for between the samples (e.g. ``"truck"``).
+        ratio: (P, k) value / limit.
+        d_point: (P, k, F) derivative of each ratio with respect to its interpolated features;
+            None for values only.
+        d_feature: (M, k, F, na) derivative of the features at each sample with respect to that
+            sample's positions; None for values only.
+        labels: optional (k,) component names.
+    """
+
+    name: str
+    ratio: np.ndarray
+    d_point: np.ndarray | None = None
+    d_feature: np.ndarray | None = None
+    labels: list[str] = field(default_factory=list)
+
+
+@dataclass
 class Evaluation:
     """What a client returns for one trajectory on the sample grid.
 
@@ -77,6 +107,11 @@ class Evaluation:
             positions of other samples (e.g. through the swept soil volume).
         constraints: the constraint list.
         extra: client-specific sampled quantities (pressures, flows, ...).
+        between: optional hook ``between(W, derivatives) -> list[Between]``: positional
+            constraints at P points between the samples, from features interpolated with the
+            (P, M) matrix ``W`` (see :class:`Between`); ``derivatives`` only if the evaluation
+            has them. The optimiser may impose these rows too (:mod:`excavator_pin.offgrid`);
+            the dense re-check never reads them.
     """
 
     tau: np.ndarray
@@ -86,6 +121,7 @@ class Evaluation:
     dtau_dQ: np.ndarray | None
     constraints: list[Constraint]
     extra: dict = field(default_factory=dict)
+    between: Callable[[np.ndarray, bool], list[Between]] | None = None
 
 
 class PlanningClient(Protocol):

@@ -19,20 +19,6 @@ for every refined control point P_h bounds the curve at *every* time, so these
 rows need neither the margin nor a finer grid. They are scaled by
 ``1 - margin`` so that every row of the problem has the same limit.
 
-Constraint screening (:func:`run_slsqp`): SLSQP's least-squares subproblem
-costs grow with the number of constraint rows m (2,000 to 7,900 per phase
-here), most of which are far from their limits (e.g. 15 of the 16 sign
-combinations of the total pump flow at a sample). A run passes SLSQP only
-the rows whose ratio is at least ``screen`` at its start (plus every global
-row and the largest one). As soon as an accepted iterate breaks a row that
-was left out, the run stops; the rows now above ``screen`` and the broken
-ones are added and the run goes on from the last iterate that held them,
-within the same iteration budget. A screened solve that still fails is run
-once more on every row from its start, and the better of the two is kept
-(not inside the min-time search, whose failing solves are expected). The
-dense re-check of :mod:`excavator_pin.planner` never sees the screening: it
-re-evaluates every constraint on its own grid.
-
 Evaluations: SLSQP asks for values at line-search trial points and for
 derivatives at the accepted ones. A converging run accepts most trials, so
 they are evaluated with derivatives at once; the min-time search's
@@ -44,12 +30,13 @@ derivatives to the decision variables runs only when SLSQP asks for them
 trial points are rejected (the default dig: 70 client evaluations with
 derivatives, 44 chain rules).
 
-SLSQP is SciPy's, driven by :func:`excavator_pin.sqp.slsqp` (the same
-iterates; a run can start from another run's BFGS matrix, see
-``hessian``).
+Positional rows between the samples (an evaluation's ``between`` hook, e.g.
+the truck) are appended after the client's own rows, at the re-check grid's
+points between the samples (:mod:`excavator_pin.offgrid`).
 
-:func:`blas_threads` limits the BLAS thread pools (threadpoolctl) while a
-solver runs.
+The screened SLSQP runs on these rows, the relative stop and the BLAS thread
+limit are :mod:`excavator_pin.screening`'s (:func:`run_slsqp` and
+:func:`blas_threads` are re-exported here).
 """
 
 from __future__ import annotations
@@ -57,83 +44,26 @@ from __future__ import annotations
 import functools
 import logging
 import math
-import time
-import weakref
-from contextlib import contextmanager
 
 import numpy as np
 
+from . import offgrid
 from .errors import ExcavatorPinError
+from .offgrid import _rate_linear, between_stencil, chain_between
 from .problem import Evaluation, PlanningClient
+from .screening import blas_threads, run_slsqp  # noqa: F401 (re-exported: the planner's and benchmarks' imports)
 from .spline import BoundaryConditions, SplineBasis, rate_hull
-from .sqp import slsqp
 
 __all__: list[str] = []
 
 log = logging.getLogger(__name__)
 
-#: a screened-out row that ends above 1 - margin by more than this is put back and the run repeated
-SCREEN_TOL = 1e-6
-#: a violation of the optimisation grid's limit smaller than this does not count as stalled (converging
-#: iterates hover about the limit by 1e-4 .. 1e-3; the stalled solves below a minimum time by about 1e-2)
-STALL_TOL = 2e-3
-#: at most this many repeats of one run after screening left out a row that became active
-SCREEN_ROUNDS = 30
-#: from the third run of a screened solve on, each repeat also puts back the rows within this much more
-#: below the screen than the last (the first two repeats add the broken rows and those above the screen)
-SCREEN_WIDEN = 0.25
 #: the limit of a rate row on the hull (it bounds the curve everywhere, so no margin is needed)
 HULL_LIMIT = 1.0
 #: the rate spline is cut into at most about this many pieces in all (with many control points the knot
 #: intervals are short: 8 pieces each at 24 control points gave 156 refined control points x 26 rows,
 #: and SLSQP's subproblem grew with them; 40 keeps 8 per interval up to 10 control points)
 HULL_MAX_PIECES = 40
-#: a constraint counts as a fixed linear combination of the rates if the probe reproduces it this closely
-_LINEAR_TOL = 1e-12
-
-_RATE_LINEAR: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
-def _rate_linear(client: PlanningClient, bc: BoundaryConditions) -> tuple[list[str], dict[int, np.ndarray]]:
-    """The client's constraint names and, per index of a rate-linear sample constraint, its K (k, na).
-
-    A constraint is rate-linear when it has a rate partial only (no position,
-    acceleration, effort or global partials), the same at every sample, and
-    its ratio is ``v @ K.T`` exactly on a probe of three samples with rates of
-    both signs (at the end poses and their midpoint). Cached per client. A
-    wrong answer could not make a solve pass unchecked: the dense re-check
-    evaluates the client's own ratios.
-    """
-    try:
-        hit = _RATE_LINEAR.get(client)
-    except TypeError:  # not weak-referenceable: probe every time
-        hit = None
-    if hit is not None:
-        return hit
-    q0, q1 = (np.asarray(q, float) for q in (bc.q0, bc.q1))
-    na = len(q0)
-    Q = np.vstack([q0, 0.5 * (q0 + q1), q1])
-    span = np.asarray(client.q_upper, float) - np.asarray(client.q_lower, float)
-    span = np.where(np.isfinite(span) & (span > 0), span, 1.0)
-    V = 0.1 * span * np.sin(1.0 + np.arange(3 * na).reshape(3, na))
-    ev = client.evaluate(Q, V, np.zeros_like(V), True)
-    names, lin = [c.name for c in ev.constraints], {}
-    for i, c in enumerate(ev.constraints):
-        d = c.d_v
-        if c.is_global or d is None or any(x is not None for x in (c.d_q, c.d_a, c.d_tau, c.d_Q)):
-            continue
-        d = np.asarray(d, float)
-        if d.shape != (3, c.ratio.shape[1], na) or not np.all(d == d[0]):
-            continue
-        r = np.asarray(c.ratio, float)
-        if np.all(np.isfinite(r)) and np.max(np.abs(r - V @ d[0].T)) <= _LINEAR_TOL * max(1.0, np.max(np.abs(r))):
-            lin[i] = d[0].copy()
-    out = (names, lin)
-    try:
-        _RATE_LINEAR[client] = out
-    except TypeError:
-        pass
-    return out
 
 
 @functools.lru_cache(maxsize=32)
@@ -202,6 +132,7 @@ class _Problem:
         self.n_evals = 0  # client evaluations
         self.n_derivative_evals = 0  # of which with derivatives
         self._hull: tuple | None = None  # (names, {constraint index: K scaled}, H) once known; see _hull_rows
+        self._stencil: tuple | None = None  # (t, nodes, weights, W) of the rows between samples; see _between
 
     def _hull_rows(self) -> tuple:
         """The rate rows on the hull: (client's constraint names, {index: K (1 - margin) / HULL_LIMIT}, H (nh, n))."""
@@ -217,6 +148,18 @@ class _Problem:
                 H = rate_hull(self.basis.knots, self.basis.k, sub)
                 self._hull = (names, {i: K * scale for i, K in lin.items()}, H)
         return self._hull
+
+    def _between(self) -> tuple:
+        """The re-check grid's points between the samples and their interpolation stencil (offgrid.between_stencil)."""
+        if self._stencil is None:
+            Md = self.opts.dense_factor * (self.M_uniform - 1) + 1  # the grid of recheck._finish
+            self._stencil = between_stencil(self.basis.s, np.linspace(0.0, 1.0, Md))
+        return self._stencil
+
+    def _between_scale(self) -> float:
+        """Rows between the samples are scaled so that their limit 1 - BETWEEN_MARGIN margin reads as 1 - margin."""
+        m = self.opts.margin
+        return (1.0 - m) / (1.0 - offgrid.BETWEEN_MARGIN * m)
 
     def select(self, rows: np.ndarray | None) -> None:
         """Compute derivatives for these rows only (sorted indices into the flattened ratios; None = all)."""
@@ -270,20 +213,31 @@ class _Problem:
                 f"then {[c.name for c in ev.constraints]}"
             )
         Vh = H @ C / tf if hull else None  # rate-spline control points (nh, na), see rate_hull
-        ratios, slices, sizes, start = [], [], [], 0
+        ratios, slices, sizes, glob, start = [], [], [], [], 0
         for i, c in enumerate(ev.constraints):
             r_c = (Vh @ hull[i].T) if i in hull else c.ratio
             ratios.append(r_c.reshape(-1))
             slices.append((c.name, start, start + r_c.size))
             sizes.append((r_c.size, 1 if c.is_global else r_c.shape[1]))
+            glob.append(c.is_global)
             start += r_c.size
+        between = []  # positional rows between the samples (offgrid), after the client's own rows
+        if offgrid.BETWEEN_ROWS and ev.between is not None and self._between()[0].size:
+            between = ev.between(self._between()[3], derivatives)
+            scale = self._between_scale()
+            for b in between:
+                r_b = b.ratio * scale
+                ratios.append(r_b.reshape(-1))
+                slices.append((b.name, start, start + r_b.size))
+                sizes.append((r_b.size, r_b.shape[1]))
+                glob.append(False)
+                start += r_b.size
+        out["between"] = between
         out["ratio"] = np.concatenate(ratios) if ratios else np.zeros(0)
         out["slices"] = slices  # (constraint name, first row, end row) of each constraint's rows
         out["sizes"] = tuple(sizes)
         out["is_global"] = (
-            np.concatenate([np.full(r.size, c.is_global) for r, c in zip(ratios, ev.constraints)])
-            if ratios
-            else np.zeros(0, dtype=bool)
+            np.concatenate([np.full(r.size, g) for r, g in zip(ratios, glob)]) if ratios else np.zeros(0, dtype=bool)
         )
         if derivatives:  # computed when first asked for (SLSQP asks at accepted points, not at rejected trials)
             out = _Evaluated(out)
@@ -341,11 +295,19 @@ class _Problem:
             out["dJ_dtf"] = out["J"] / tf + tf * float(np.sum(dv * (-V / tf)) + np.sum(dt * dT_tf))
         rows, rows_tf = [], []
         _, hull, H = self._hull_rows()
-        for i, (c, rows_i) in enumerate(zip(ev.constraints, self._row_index(out["sizes"]) if sel is None else sel)):
+        nc, between = len(ev.constraints), out["between"]
+        for i, (c, rows_i) in enumerate(
+            zip([*ev.constraints, *between], self._row_index(out["sizes"]) if sel is None else sel)
+        ):
             if rows_i is None:
                 continue
             idx, m, j = rows_i
             n = len(idx)
+            if i >= nc:  # a row between the samples: positions only, of its interpolation nodes
+                _, nodes, weights, _ = self._between()
+                rows.append(chain_between(c, nodes, weights, rows_i, B0) * self._between_scale())
+                rows_tf.append(np.zeros(n))
+                continue
             if i in hull:  # rows K[j] @ H[m] C / tf on the hull (m: refined control point)
                 K = hull[i]
                 Hf = H[:, self.basis.free] / tf
@@ -414,179 +376,3 @@ def _initial_x(prob: _Problem, tf: float, guess: np.ndarray | None) -> np.ndarra
     x = prob.basis.fit_free(guess, fixed)
     lo, hi = prob.client.q_lower, prob.client.q_upper
     return np.clip(x, lo, hi).reshape(-1)
-
-
-def run_slsqp(
-    prob: _Problem,
-    z0: np.ndarray,
-    split,
-    fun,
-    grad,
-    jac,
-    *,
-    bounds,
-    maxiter: int,
-    ftol: float,
-    phase: str,
-    stall: int = 0,
-    hessian: np.ndarray | None = None,
-):
-    """SLSQP on the rows of ``prob`` that are near their limits, repeated while a row left out became active.
-
-    Args:
-        prob: the discretised problem.
-        z0: start of the decision vector.
-        split: ``split(z) -> (x, tf)``.
-        fun, grad: objective value and gradient of z from an evaluation dict (see :meth:`_Problem.evaluate`).
-        jac: ``jac(e) -> (rows, len(z))`` constraint-ratio derivatives from an evaluation dict.
-        bounds, maxiter, ftol: as for SciPy's SLSQP (maxiter is the budget of all repeats together).
-        phase: for error messages.
-        stall: stop (as failed) once the largest ratio above ``1 - margin`` has not fallen below
-            99 % of its best value for this many iterations while above :data:`STALL_TOL` (0 =
-            never); for solves that only need to find out whether a duration is feasible.
-        hessian: SLSQP's BFGS matrix to start each run from (a previous result's ``hessian``,
-            :func:`excavator_pin.sqp.slsqp`); None = the identity. The run on every row after a
-            failed screened solve starts from the identity.
-
-    Returns:
-        SciPy's result of the last run, with ``nit`` summed over the repeats,
-        ``rows`` = (rows passed to SLSQP in the last run, all rows),
-        ``rounds`` = number of runs, ``wall`` (s) and ``hessian`` (SLSQP's BFGS matrix at
-        the end of the last run; None where SciPy's own driver ran).
-    """
-    opts = prob.opts
-    limit = 1.0 - opts.margin
-    t0 = time.perf_counter()
-
-    # SLSQP asks for values at each line-search trial point and for derivatives at the accepted one. Most
-    # trials of a converging run are accepted, so they are evaluated with their derivatives (counted on the
-    # default cycle: 153 client evaluations per minimum-torque cycle against 238 value-only first); the
-    # failing solves of the min-time search (stall > 0) backtrack often, so their trials are value-only and
-    # the derivatives follow only where SLSQP asks (about 5 % less work than derivatives everywhere).
-    trial_derivatives = stall <= 0
-
-    def value(z):
-        x, tf = split(z)
-        return prob.evaluate(x, tf, trial_derivatives)
-
-    def deriv(z):
-        x, tf = split(z)
-        return prob.evaluate(x, tf, True)
-
-    def cons(z):
-        e = value(z)
-        r = e["ratio"] if prob.rows is None else e["ratio"][prob.rows]
-        return limit - r
-
-    def cons_jac(z):
-        return -jac(deriv(z))
-
-    worst: list[float] = []  # largest violation of the limit at each accepted iterate (stall test)
-    state = {"stalled": False, "last": None, "restart": None}
-
-    def halt(intermediate_result):
-        x = np.copy(intermediate_result.x)
-        r = prob.evaluate(*split(x), False)["ratio"]
-        # stop a run as soon as an accepted iterate breaks a row it does not see: going on would optimise
-        # a different problem; the next run, with that row, starts from the last iterate that held it
-        if prob.rows is not None and np.any(~keep & ~(r <= limit + SCREEN_TOL)):
-            state["restart"] = state["last"]
-            raise StopIteration
-        state["last"] = x
-        if stall > 0:
-            worst.append(float(np.max(r, initial=-math.inf)) - limit if np.all(np.isfinite(r)) else math.inf)
-            if len(worst) > stall and worst[-1] > STALL_TOL and not min(worst[-stall:]) < 0.99 * min(worst[:-stall]):
-                state["stalled"] = True
-                raise StopIteration
-
-    def run(z, budget, start=None):
-        prob.select(None if keep.all() else np.flatnonzero(keep))
-        state["last"], state["restart"] = np.asarray(z, float), None
-        res = slsqp(
-            lambda z: fun(value(z)),
-            lambda z: grad(deriv(z)),
-            cons,
-            cons_jac,
-            z,
-            bounds,
-            maxiter=budget,
-            ftol=ftol,
-            callback=halt,
-            hessian=start,
-        )
-        log.debug("%s: SLSQP on %d of %d rows: %d it, %s", phase, keep.sum(), keep.size, res.nit, res.message[:60])
-        return res
-
-    def worst_of(res) -> float:
-        r = prob.evaluate(*split(res.x), False)["ratio"]
-        return float(np.max(r, initial=-math.inf)) if np.all(np.isfinite(r)) else math.inf
-
-    try:
-        e0 = prob.evaluate(*split(z0), False)
-        ratio = e0["ratio"]
-        screen = getattr(opts, "screen", -math.inf)
-        keep = (ratio >= screen) | e0["is_global"] | ~np.isfinite(ratio)
-        if ratio.size:
-            keep[int(np.argmax(np.where(np.isfinite(ratio), ratio, np.inf)))] = True
-        screened = not keep.all()
-        z, nit, rounds = np.asarray(z0, float), 0, 0
-        while True:
-            # every repeat starts from the given matrix: a run cut short by a row it did not see ended with
-            # a matrix of a few iterations, a worse start (the default dig: 53 iterations in all against 44)
-            res = run(z, maxiter - nit, hessian)
-            nit += int(res.nit)
-            rounds += 1
-            if state["stalled"]:
-                res.message = f"stopped: the largest constraint violation stalled for {stall} iterations"
-                break
-            ratio = prob.evaluate(*split(res.x), False)["ratio"]
-            missed = ~keep & ~(ratio <= limit + SCREEN_TOL)
-            if not missed.any() or nit >= maxiter or rounds > SCREEN_ROUNDS:
-                break
-            # from the third run on the band widens: with many control points each iterate moves many rows,
-            # and restarts after 1-3 iterations each ate the budget (24 control points, Table 1: 13 repeats,
-            # 100 iterations, then 100 more on every row)
-            widen = SCREEN_WIDEN * max(0, rounds - 2)
-            keep |= missed | (ratio >= screen - widen)
-            z = state["restart"] if state["restart"] is not None else res.x
-        ok = res.success and worst_of(res) <= limit + SCREEN_TOL
-        if screened and not ok and stall == 0:
-            # screening must not cost a solve: one more run on every row from the start, kept if better
-            keep[:] = True
-            full = run(np.asarray(z0, float), maxiter)
-            nit += int(full.nit)
-            rounds += 1
-            full_ok = full.success and worst_of(full) <= limit + SCREEN_TOL
-            if full_ok or (not res.success and worst_of(full) < worst_of(res)):
-                res = full
-    except ExcavatorPinError as exc:
-        raise ExcavatorPinError(f"{phase}: evaluation failed during the optimisation: {exc}") from exc
-    finally:
-        prob.select(None)
-    res.nit = nit
-    res.rows = (int(np.sum(keep)), int(keep.size))
-    res.rounds = rounds
-    res.wall = time.perf_counter() - t0
-    return res
-
-
-_CONTROLLER = None
-
-
-@contextmanager
-def blas_threads(n: int):
-    """Limit the BLAS libraries (numpy's and SciPy's OpenBLAS) to ``n`` threads inside the block; 0 = untouched.
-
-    The previous limits are restored on leaving, so a user's process setting
-    is changed only while the planner runs.
-    """
-    global _CONTROLLER
-    if n <= 0:
-        yield
-        return
-    if _CONTROLLER is None:
-        from threadpoolctl import ThreadpoolController
-
-        _CONTROLLER = ThreadpoolController()
-    with _CONTROLLER.limit(limits=int(n), user_api="blas"):
-        yield

@@ -1,0 +1,70 @@
+"""Screened SLSQP runs: the relative stop (a run converged once the objective no longer moves relative to itself)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import excavator_pin as ep
+from excavator_pin import screening
+from excavator_pin.constraints import ExcavatorPhaseClient
+from excavator_pin.planner import PlannerOptions
+from excavator_pin.screening import run_slsqp
+from excavator_pin.spline import BoundaryConditions
+from excavator_pin.transcription import _initial_x, _Problem
+from excavator_pin.truck import Truck
+
+
+@pytest.fixture(scope="module")
+def lift_setup(model):
+    q0 = ep.inverse_bucket_pose(model, [4.9, 1.1, 2.95, 0.0])
+    q1 = ep.inverse_bucket_pose(model, [5.8, 3.8, -2.7, 1.5708])
+    client = ExcavatorPhaseClient(model, "lift", payload=2000.0, truck=Truck(), hydraulics="table1")
+    return client, BoundaryConditions(q0, q1)
+
+
+def _run(prob, x0, tf, rtol, ftol=1e-10):
+    return run_slsqp(
+        prob,
+        x0,
+        lambda z: (z, tf),
+        lambda e: e["J"],
+        lambda e: e["dJ"],
+        lambda e: e["dratio"],
+        bounds=prob.bounds(),
+        maxiter=100,
+        ftol=ftol,
+        phase="lift",
+        rtol=rtol,
+    )
+
+
+@pytest.mark.parametrize("count", [1, 2])
+def test_the_relative_stop_ends_a_run_early_at_a_point_that_holds_every_row(lift_setup, monkeypatch, count):
+    monkeypatch.setattr(screening, "REL_COUNT", count)
+    client, bc = lift_setup
+    opts = PlannerOptions()
+    tf = 5.5
+    prob = _Problem(client, bc, opts, opts.samples)
+    x0 = _initial_x(prob, tf, None)
+    plain = _run(prob, x0, tf, 0.0)
+    rel = _run(prob, x0, tf, 1e-4)
+    assert plain.success and rel.success
+    assert "objective changed by less than 0.0001 of itself" in rel.message
+    assert rel.nit < plain.nit
+    # every row (screened out or not) holds at the stop, and the objective is the converged one's to ~rtol
+    e = prob.evaluate(rel.x, tf, False)
+    assert np.max(e["ratio"]) <= 1.0 - opts.margin + screening.REL_VIOLATION
+    J, J_ref = e["J"], prob.evaluate(plain.x, tf, False)["J"]
+    assert abs(J - J_ref) <= 1e-3 * J_ref
+
+
+def test_without_rtol_the_run_is_slsqps(lift_setup):
+    # rtol = 0 is SLSQP's own absolute test: the same iterates as before the option existed
+    client, bc = lift_setup
+    opts = PlannerOptions()
+    prob = _Problem(client, bc, opts, opts.samples)
+    x0 = _initial_x(prob, 5.5, None)
+    a, b = _run(prob, x0, 5.5, 0.0, 1e-7), _run(prob, x0, 5.5, 0.0, 1e-7)
+    assert a.message == "Optimization terminated successfully"
+    assert np.array_equal(a.x, b.x) and a.nit == b.nit
