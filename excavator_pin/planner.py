@@ -58,6 +58,7 @@ from .recheck import (  # noqa: F401 (RATIO_TOL: re-exported)
     _precheck,
     add_flag,
 )
+from .screening import MIN_TORQUE_RTOL
 from .spline import BoundaryConditions
 from .transcription import _initial_x, _Problem, blas_threads, run_slsqp
 
@@ -208,6 +209,7 @@ def _slsqp_min_torque(
         phase=phase,
         stall=stall,
         hessian=hessian,
+        rtol=MIN_TORQUE_RTOL,
     )
 
 
