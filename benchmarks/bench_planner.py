@@ -28,6 +28,11 @@ machine record and, for the default script (``models/excavator_30t/cycle.toml``)
   identity (``planner.WARM_RESOLVE = False``, as before) against the default
   (from the BFGS matrix the converged solve ended with), interleaved in the
   same run: CPU medians, iterations, objectives and durations;
+* ``line_search_second_direct``: the line search with only the direct solve
+  from the script's start in its bracket (``search.COLD_DIRECT = None``, the
+  cold start then a start of every judged duration) against the default
+  (a second direct solve from the cold start), interleaved: CPU, iterations
+  per phase, durations;
 * ``dig_finite_differences``: the minimum-torque dig by bare SLSQP runs with
   analytic gradients, with SciPy's 2-point finite differences of the
   objective and of the constraints (the target's measure, as before) and with
@@ -152,6 +157,8 @@ def cycle_record(r, wall, walls, cpus) -> dict:
         "wall_s": wall,
         "walls_s": walls,
         "cpu_s": statistics.median(cpus),
+        "cpus_s": cpus,
+        "iterations": sum(p.iterations for p in r.phases),
         "all_success": r.success,
         "phases": {
             p.phase: {
@@ -323,6 +330,35 @@ def warm_resolve(cl, opts, repeat: int) -> dict:
             }
     finally:
         planner.WARM_RESOLVE = default
+    return out
+
+
+def second_direct(repeat: int) -> dict:
+    """The line search with one direct solve in its bracket (``search.COLD_DIRECT = None``: the cold start
+    a start of every judgement instead) against the default two, interleaved: CPU, iterations, durations."""
+    import excavator_pin.search as search
+
+    default = search.COLD_DIRECT
+    out: dict = {"cold_direct": default}
+    try:
+        for _ in range(repeat):
+            for name, value in (("one_direct", None), ("two_directs", default)):
+                search.COLD_DIRECT = value
+                r, w, c = plan(None, "min-time")
+                d = out.setdefault(name, {"cpu_s": [], "wall_s": []})
+                d["cpu_s"].append(c)
+                d["wall_s"].append(w)
+                d.update(
+                    cycle_s=r.duration,
+                    all_success=r.success,
+                    iterations={p.phase: p.iterations for p in r.phases},
+                    tf_s={p.phase: p.tf for p in r.phases},
+                )
+    finally:
+        search.COLD_DIRECT = default
+    for name in ("one_direct", "two_directs"):
+        out[name]["cpu_median_s"] = statistics.median(out[name]["cpu_s"])
+        out[name]["iterations_total"] = sum(out[name]["iterations"].values())
     return out
 
 
@@ -540,6 +576,7 @@ def main() -> None:
         },
     }
     result["warm_resolve"] = warm_resolve(cl, opts, n)
+    result["line_search_second_direct"] = second_direct(n)
     result["dig_finite_differences"] = finite_differences(cl, opts)
     result["growth"] = growth(cl, opts, max(3, args.repeat // 2))
     fd = result["dig_finite_differences"][f"control_points_{opts.control_points}"]
