@@ -377,7 +377,8 @@ def _bracket(S: _Search, direct, cold) -> bool:
     :data:`DUPLICATE_TF`, control points within :data:`DUPLICATE_X`). A converged solve from the cold start
     stands for the cold start in the later judgements (:meth:`_Search.starts`).
     """
-    for r, name in ((direct, "the direct formulation's"), (cold, "the direct formulation's from the cold start")):
+    names = ("the direct formulation's trajectory", "the direct formulation's trajectory from the cold start")
+    for r, name in zip((direct, cold), names, strict=True):
         if not _holds(r):
             continue
         x = np.asarray(r._x, float)

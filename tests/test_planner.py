@@ -613,3 +613,33 @@ def test_truck_behind_the_machine_is_not_given_up_at_a_local_failure(model):
     assert r.success, r.message
     assert r.tf < 0.8 * 8.343
     assert max(r.constraint_ratios.values()) <= 1.0 + 1e-3 and r.active_constraints
+
+
+def test_the_default_dig_is_bracketed_by_the_shorter_of_two_direct_minima(model):
+    """The shipped cycle's dig (circuit hydraulics): the direct formulation from the script's 4.0 s stops at
+    a local minimum; from the cold start time-scaled to COLD_DIRECT x that it reaches a shorter one. The line
+    search is never longer than either, brackets with the shorter, and proves the duration tf_tol below it
+    infeasible from both direct trajectories (the cold start is covered by the second direct solve)."""
+    import excavator_pin.search as se
+    from excavator_pin.cycle import load_script, phase_client
+
+    script = load_script(model)
+    spec = script.phases[0]
+    client = phase_client(model, spec.name, script, spec.start, spec.end, limits=spec.limits)
+    guess = np.vstack([spec.start, spec.via, spec.end])
+    bc, opts = BoundaryConditions(spec.start, spec.end), script.options
+    first = solve_min_time_direct(client, bc, spec.tf, options=opts, guess=guess, phase="dig")
+    cold = solve_min_time_direct(client, bc, se.COLD_DIRECT * first.tf, options=opts, guess=guess, phase="dig")
+    assert first.success and cold.success, (first.message, cold.message)
+    r = solve_min_time(client, bc, spec.tf, options=opts, guess=guess, phase="dig", direct=first)
+    assert r.success and r.mode == "min-time", r.message
+    assert r.tf <= min(first.tf, cold.tf) * (1 + 1e-9)
+    assert r.evaluations[:2] == [(first.tf, True), (cold.tf, True)]
+    below = [tf for tf, ok in r.evaluations if not ok]
+    assert below and max(below) >= r.tf * (1 - opts.tf_tol) * (1 - 1e-9)
+    starts = r.message.split("no feasible trajectory found at ")[1].split(";")[0].split(" s from ")[1]
+    names = {"the direct formulation's trajectory", "the direct formulation's trajectory from the cold start"}
+    assert "the direct formulation's trajectory" in starts.split(", ") and set(starts.split(", ")) <= names
+    if cold.tf < first.tf * (1 - opts.tf_tol):  # the shipped machine at this commit: 2.287 s against 2.343 s
+        assert "local minimum" in r.message and "from the cold start at" in r.message
+    assert max(r.constraint_ratios.values()) <= 1.0 + 1e-3 and r.active_constraints
