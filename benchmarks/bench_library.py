@@ -9,8 +9,12 @@
    grid's box, none on a grid point. Per query and mode, in this process after a warm-up plan:
 
    * the query time of :meth:`MotionLibrary.query` (generation with the task's script and the dense
-     re-check of every constraint; the best of 3 calls) and the generator alone (parameters ->
-     control points and durations);
+     re-check of every constraint), measured in a pass of its own over the held-out tasks before
+     anything else runs on them: the first call of each task with the caches that hold per-task values
+     emptied (the poses' inverse kinematics, the truck's placement check, the dig's client of that
+     grade: what a new task costs; :func:`_fresh`), then the best of 3 further calls; CPU and wall
+     times, the load average over the pass; and the generator alone (parameters -> control points and
+     durations);
    * whether the generated motion already holds every limit on the re-check grid, and its largest ratio;
      the query with ``dense=True`` (the re-check on the grid the nearest plans needed): CPU time, verdict;
    * ``retime=True``: the phases that break a limit slowed down until every limit holds: time, whether
@@ -123,6 +127,44 @@ def _depth_effect(lib: MotionLibrary, mode: str) -> dict:
     }
 
 
+def _fresh(lib: MotionLibrary) -> None:
+    """Empty what a query caches per task value (the poses' inverse kinematics and bucket angles, the truck's
+    placement check and Truck, the dig's client, whose limits carry the task's grade), so that the next query
+    costs what a new task costs; the other phases' clients (per soil and limits, shared by all tasks) stay."""
+    for cache in (lib._ik, lib._angles, lib._placements, lib._trucks):
+        cache.clear()
+    for key in [k for k in lib._clients if k[0] == "dig"]:
+        del lib._clients[key]
+
+
+def _query_times(lib: MotionLibrary, queries: list[dict], mode: str) -> dict:
+    """Per held-out task (key: its parameters as JSON): the first call's CPU and wall time after :func:`_fresh`,
+    and the best of 3 further calls (s); None for a task refused (outside the hull)."""
+    out = {}
+    for q in queries:
+        _fresh(lib)
+        t, c = time.perf_counter(), time.process_time()
+        try:
+            lib.query(**q, mode=mode)
+        except LibraryError:
+            out[json.dumps(q, sort_keys=True)] = None
+            continue
+        first, first_cpu = time.perf_counter() - t, time.process_time() - c
+        times, cpus = [], []
+        for _ in range(3):
+            t, c = time.perf_counter(), time.process_time()
+            lib.query(**q, mode=mode)
+            times.append(time.perf_counter() - t)
+            cpus.append(time.process_time() - c)
+        out[json.dumps(q, sort_keys=True)] = {
+            "first_s": first,
+            "first_cpu_s": first_cpu,
+            "best_s": min(times),
+            "best_cpu_s": min(cpus),
+        }
+    return out
+
+
 def _pct(xs, p):
     return float(np.percentile(xs, p)) if xs else None
 
@@ -175,18 +217,22 @@ def main() -> int:
         rows = []
         g = lib.fits[(mode, "loam")]
         refused = []
+        for q in queries[:3]:  # warm-up of this mode's path (the first query of a process imports and fills caches)
+            try:
+                lib.query(**q, mode=mode)
+            except LibraryError:
+                pass
+        load_q0 = os.getloadavg()
+        qtimes = _query_times(lib, queries, mode)
+        load_q1 = os.getloadavg()
         for q in queries:
             try:  # a held-out task outside the hull of this mode's successful plans is refused, not generated
                 lib.query(**q, mode=mode)
             except LibraryError as exc:
                 refused.append({"params": q, "message": str(exc)})
                 continue
-            times, cpus = [], []
-            for _ in range(3):
-                t, c = time.perf_counter(), time.process_time()
-                gen = lib.query(**q, mode=mode)
-                times.append(time.perf_counter() - t)
-                cpus.append(time.process_time() - c)
+            qt = qtimes[json.dumps(q, sort_keys=True)]
+            gen = lib.query(**q, mode=mode)
             dense_cpus = []
             for _ in range(3):  # the re-check on the grid the nearest plans needed (dense=True)
                 c = time.process_time()
@@ -222,8 +268,10 @@ def main() -> int:
             rows.append(
                 {
                     "params": q,
-                    "query_s": min(times),
-                    "query_cpu_s": min(cpus),
+                    "query_s": qt["best_s"],
+                    "query_cpu_s": qt["best_cpu_s"],
+                    "query_first_s": qt["first_s"],
+                    "query_first_cpu_s": qt["first_cpu_s"],
                     "generator_s": gen_only,
                     "generated_success": gen.success,
                     "generated_max_ratio": worst,
@@ -262,7 +310,8 @@ def main() -> int:
                 }
             )
             print(
-                f"{mode} {q}: query {min(times) * 1e3:.1f} ms, generated ok {gen.success} (max ratio {worst:.4f}), "
+                f"{mode} {q}: query {qt['first_cpu_s'] * 1e3:.1f} ms CPU (first call), "
+                f"generated ok {gen.success} (max ratio {worst:.4f}), "
                 f"polish {polish_s:.2f} s ({polish_cpu:.2f} CPU, it {sum(ph.iterations for ph in pol.phases)}) "
                 f"{pol.success} {pol.duration:.3f} s, "
                 + (
@@ -309,6 +358,13 @@ def main() -> int:
             "query_cpu_ms_median": 1e3 * statistics.median(r["query_cpu_s"] for r in rows),
             "query_cpu_ms_p95": 1e3 * _pct([r["query_cpu_s"] for r in rows], 95),
             "query_cpu_ms_max": 1e3 * max(r["query_cpu_s"] for r in rows),
+            # the first call of each task after _fresh (what a new task costs), in the query pass of its own
+            "query_first_ms_median": 1e3 * statistics.median(r["query_first_s"] for r in rows),
+            "query_first_ms_p95": 1e3 * _pct([r["query_first_s"] for r in rows], 95),
+            "query_first_cpu_ms_median": 1e3 * statistics.median(r["query_first_cpu_s"] for r in rows),
+            "query_first_cpu_ms_p95": 1e3 * _pct([r["query_first_cpu_s"] for r in rows], 95),
+            "query_first_cpu_ms_max": 1e3 * max(r["query_first_cpu_s"] for r in rows),
+            "query_load_average": [load_q0, load_q1],
             "query_dense_cpu_ms_median": 1e3 * statistics.median(r["query_dense_cpu_s"] for r in rows),
             "dense_feasible_fraction": sum(r["dense_success"] for r in rows) / len(rows),
             "generator_ms_median": 1e3 * statistics.median(r["generator_s"] for r in rows),
@@ -342,7 +398,8 @@ def main() -> int:
         }
     table = [
         "| mode | plans (failed) | held-out tasks queried (refused: outside the hull) "
-        "| query wall median / p95 (CPU median / p95) | generator alone | feasible as generated | "
+        "| query CPU median / p95 / max, a new task (best of 3: median / p95; wall median / p95) "
+        "| generator alone | feasible as generated | "
         "generated vs cold duration | retimed: feasible, vs cold duration median (max), CPU "
         "| polish / cold CPU median | speed-up (CPU) median (min) | polish ok where cold ok "
         "| duration gap polished vs cold: median (max abs) | polished as (phases planned cold, line searches) |",
@@ -354,8 +411,9 @@ def main() -> int:
         ok_cold = m["cold_success"]
         table.append(
             f"| {mode} | {n_plans} ({n_failed}) | {m['queries']} ({m['refused_outside_hull']}) "
-            f"| {m['query_ms_median']:.1f} / {m['query_ms_p95']:.1f} ms "
-            f"({m['query_cpu_ms_median']:.1f} / {m['query_cpu_ms_p95']:.1f} ms) | "
+            f"| {m['query_first_cpu_ms_median']:.1f} / {m['query_first_cpu_ms_p95']:.1f} / "
+            f"{m['query_first_cpu_ms_max']:.1f} ms ({m['query_cpu_ms_median']:.1f} / {m['query_cpu_ms_p95']:.1f} ms; "
+            f"{m['query_first_ms_median']:.1f} / {m['query_first_ms_p95']:.1f} ms) | "
             f"{m['generator_ms_median']:.2f} ms | {m['generated_feasible_fraction'] * 100:.0f} % "
             f"(max ratio median {m['generated_max_ratio_median']:.4f}) | "
             f"{m['generated_duration_gap_median'] * 100:+.2f} % | {m['retimed_feasible_fraction'] * 100:.0f} %, "
