@@ -56,7 +56,14 @@ from dataclasses import replace
 
 import numpy as np
 
-from .planner import _NEAR_FEASIBLE, PlannerOptions, solve_min_time_direct, solve_min_torque, with_blas_threads
+from .planner import (
+    _NEAR_FEASIBLE,
+    REFINE_SCREEN,
+    PlannerOptions,
+    solve_min_time_direct,
+    solve_min_torque,
+    with_blas_threads,
+)
 from .problem import PlanningClient
 from .recheck import NOT_A_MINIMUM, NOT_PROVEN_MINIMAL, PhaseResult, _finish, _precheck, add_flag
 from .spline import BoundaryConditions
@@ -161,7 +168,12 @@ class _Search:
                 # base grid (refined only if a solve converges there but fails the dense re-check)
                 o = opts if self.best is None else self.inner
             else:
+                # a time-scaled converged trajectory: its active rows are known, so the screen of a warm
+                # refinement (REFINE_SCREEN); rows left out that break are put back as ever. On the default
+                # cycle's proofs at tf (1 - tf_tol) (all infeasible) 0.48 -> 0.20 s CPU: fewer screening
+                # restarts, and SLSQP finds the linearised rows incompatible sooner
                 o = replace(self.inner, samples=self.grid(self.level), refine=opts.refine - self.level)
+                o = replace(o, screen=max(opts.screen, min(REFINE_SCREEN, 0.9 * (1.0 - opts.margin))))
             r = solve_min_torque(
                 self.client,
                 self.bc,
