@@ -66,9 +66,11 @@ SCREEN_WIDEN = 0.25
 #: rtol of itself over this many consecutive iterations at an iterate that holds every row to this much
 REL_COUNT = 1
 REL_VIOLATION = 1e-6
-#: the relative stop of the planner's minimum-torque solves (13 scripts x 4 phases, circuit hydraulics: 17 %
-#: fewer SLSQP iterations, objectives within +4e-4 of themselves, mean +1e-5; benchmarks/bench_planner.py)
-MIN_TORQUE_RTOL = 1e-5
+#: the relative stop of the planner's minimum-torque solves (13 scripts x 4 phases at the scripts' durations:
+#: 14 % fewer SLSQP iterations with either hydraulics, circuit 1,877 -> 1,607 and Table 1 1,507 -> 1,293;
+#: objectives +5e-6 (circuit) and +5e-5 (Table 1) of themselves on average, at most +4e-4; 1e-5 stopped
+#: the default Table-1 dump 0.1 % above its minimum, after one small step)
+MIN_TORQUE_RTOL = 3e-6
 
 
 def run_slsqp(
