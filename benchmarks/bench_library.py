@@ -131,8 +131,8 @@ def _fresh(lib: MotionLibrary) -> None:
     """Empty what a query caches per task value (the poses' inverse kinematics and bucket angles, the truck's
     placement check and Truck, the dig's client, whose limits carry the task's grade), so that the next query
     costs what a new task costs; the other phases' clients (per soil and limits, shared by all tasks) stay."""
-    for cache in (lib._ik, lib._angles, lib._placements, lib._trucks):
-        cache.clear()
+    lib._tasks.forget()
+    lib._trucks.clear()
     for key in [k for k in lib._clients if k[0] == "dig"]:
         del lib._clients[key]
 

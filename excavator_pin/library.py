@@ -26,29 +26,23 @@ Units: SI (m, rad, s).
 
 from __future__ import annotations
 
-import atexit
 import copy
 import hashlib
 import json
 import logging
-import os
-import shutil
-import tempfile
 import time
-from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
 
 from .cycle import CycleResult, phase_client
-from .errors import ExcavatorPinError
-from .kinematics import bucket_pose
 from .librarybuild import INDEX, MANIFEST, LibraryError, read_index
-from .librarycheck import check_generated, retimed, wrap_angle
+from .librarycheck import check_generated, retimed
 from .libraryfit import GroupFit, group_file
 from .libraryindex import read_hessians
 from .librarypolish import polish_cycle, polish_starts
-from .libraryspec import NUMERIC_KEYS, UNITS, Task, base_parameters, base_poses, task_script, task_tables
+from .libraryspec import NUMERIC_KEYS, UNITS, Task, base_parameters, base_poses
+from .librarytask import TaskScripts
 from .model import load_model
 from .outputs import write_json, write_text
 from .provenance import provenance
@@ -87,14 +81,10 @@ class MotionLibrary:
         self.fits: dict[tuple[str, str], GroupFit] = {}
         self._soil_models: dict = {}
         self._bases: dict = {}
-        self._tmp: Path | None = None  # where a query's script is written for load_script
+        self._tasks = TaskScripts(model, script, self._poses, self._base)  # the tasks' scripts (cached poses)
         self._provenance: dict | None = None
-        self._soils: dict = {}
         self._clients: dict = {}  # (phase, soil) -> the phase's client without the task's truck, payload, angles
         self._trucks: dict = {}  # the task's [truck] table (items) -> Truck
-        self._ik: dict = {}  # pose (x, z, angle, swing) -> qa: the dig's end and the return's end repeat
-        self._angles: dict = {}  # qa bytes -> the bucket angle of that pose (rad), from the inverse kinematics
-        self._placements: dict = {}  # the task's [truck] table (JSON) -> (its dict, placement problems)
         self._libdir = str(Path(folder).resolve())
         self._hessians: dict = {}  # task key -> its plan's BFGS matrices (read_hessians)
 
@@ -197,93 +187,19 @@ class MotionLibrary:
 
     def task_script(self, task: Task) -> tuple[str, dict[str, bytes]]:
         """The motion script text of a task (and the files it names), as the build writes it."""
-        return task_script(self.model, self.script, self._poses, task, self._base)
+        return self._tasks.text(task)
 
     def _load_task_script(self, task: Task):
-        text, files = self.task_script(task)
-        if self._tmp is None:
-            shm = "/dev/shm"  # memory: a file written and read on a disk costs milliseconds, there microseconds
-            where = shm if os.path.isdir(shm) and os.access(shm, os.W_OK) else None
-            self._tmp = Path(tempfile.mkdtemp(prefix="excavator-pin-query-", dir=where))
-            atexit.register(shutil.rmtree, self._tmp, True)
-        for name, data in files.items():
-            (self._tmp / name).write_bytes(data)
-        (self._tmp / "script.toml").write_text(text)
-        script = load_script(self.model, self._tmp / "script.toml")
-        return replace(script, path=None), text, files
+        """``(script, text, files)``: the task's script read by load_script (:meth:`TaskScripts.load`)."""
+        return self._tasks.load(task)
 
     def _fast_task_script(self, task: Task):
-        """The task's MotionScript as :func:`load_script` gives it, without writing and parsing its TOML.
-
-        The same poses (:func:`~excavator_pin.libraryspec.task_tables`), the same inverse kinematics and
-        the checks a task can fail: an unreachable pose, a truck on the machine, a dig start under the
-        ground. The load stays over the truck's box by construction (the lift and dump poses move and
-        turn with the truck), so that check of the base script holds for every task. The via poses
-        (initial guess only) are left out. ``tests/test_library.py`` compares it with load_script.
+        """The task's script built in memory (:meth:`~excavator_pin.librarytask.TaskScripts.fast`).
 
         Raises:
-            LibraryError: naming the task and the pose or the truck.
+            LibraryError: an unreachable pose, a truck on the machine, a dig start under the ground.
         """
-        from .kinematics import inverse_bucket_pose
-        from .script import MAX_DIG_START_DEPTH
-        from .soil import load_soil
-        from .truck import Truck, machine_footprint, placement_problems
-
-        out, _ = task_tables(self.model, self.script, self._poses, task, self._base)
-        where = "task " + ", ".join(f"{k} = {v!r}" for k, v in task.params.items())
-
-        def qa(pose: dict, label: str) -> np.ndarray:
-            v = (float(pose["x"]), float(pose["z"]), wrap_angle(pose["angle"]), wrap_angle(pose["swing"]))
-            q = self._ik.get(v)
-            if q is None:
-                try:
-                    q = inverse_bucket_pose(self.model, list(v))
-                except ExcavatorPinError as exc:
-                    raise LibraryError(f"{where}: [{label}] end: unreachable pose: {exc}") from None
-                if len(self._ik) > 4096:
-                    self._ik.clear()
-                    self._angles.clear()
-                self._ik[v] = q
-                self._angles[q.tobytes()] = v[2]  # the closed-form IK puts the bucket at exactly this angle
-            return q
-
-        phases, prev = [], None
-        for spec in self.script.phases:
-            tab = out[spec.name]
-            start = qa(tab["start"], spec.name) if "start" in tab else prev
-            end = qa(tab["end"], spec.name)
-            limits = spec.limits
-            if spec.name == "dig" and task.dig_depth > 0:  # the task's grade (libraryspec.task_tables)
-                limits = replace(limits, max_dig_depth=float(task.dig_depth))
-            phases.append(replace(spec, start=start, end=end, via=np.zeros((0, self.model.na)), limits=limits))
-            prev = end
-        dig = out["dig"]["start"]
-        h = float(self.script.terrain.section(np.array(dig["x"]), dig["swing"])[0])
-        if h - dig["z"] > MAX_DIG_START_DEPTH:
-            raise LibraryError(f"{where}: [dig] start: the bucket tip is {h - dig['z']:.2f} m under the ground")
-        truck = {}
-        if "truck" in out:
-            key = json.dumps(out["truck"], sort_keys=True)
-            if key not in self._placements:  # the truck's check depends on the truck and the machine only
-                if len(self._placements) > 4096:
-                    self._placements.clear()
-                tr = Truck.from_dict(out["truck"])
-                self._placements[key] = (asdict(tr), placement_problems(tr, machine_footprint(self.model)))
-            truck, problems = self._placements[key]
-            if problems:
-                raise LibraryError(f"{where}: [truck]: " + "; ".join(problems))
-            truck = dict(truck)
-        if task.soil not in self._soils:
-            self._soils[task.soil] = load_soil(task.soil)
-        return replace(
-            self.script,
-            path=None,
-            soil=self._soils[task.soil],
-            soil_source=task.soil,
-            truck=truck,
-            phases=tuple(phases),
-            warnings=(),
-        )
+        return self._tasks.fast(task)
 
     # -- queries -------------------------------------------------------------------------------------------
 
@@ -488,8 +404,7 @@ class MotionLibrary:
         return client
 
     def _angle(self, qa: np.ndarray) -> float:
-        a = self._angles.get(np.asarray(qa, dtype=float).tobytes())
-        return bucket_pose(self.model, qa).angle if a is None else a
+        return self._tasks.angle(qa)
 
     def _basis(self, opts, samples: int | None = None) -> SplineBasis:
         """The spline basis on the re-check grid of ``samples`` (default: the script's) uniform samples (cached)."""
