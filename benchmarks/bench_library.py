@@ -165,6 +165,43 @@ def _query_times(lib: MotionLibrary, queries: list[dict], mode: str) -> dict:
     return out
 
 
+def _query_only(lib: MotionLibrary, queries: list[dict], args) -> int:
+    """The query pass alone (``--query-only``): per mode the new-task and best-of-3 times, written to ``--out``."""
+    out = {"command": "python benchmarks/bench_library.py " + " ".join(sys.argv[1:]), "per_mode": {}}
+    out["code"] = os.environ.get("BENCH_CODE", "the working tree")
+    lines = [
+        "| mode | tasks | new task CPU median / p95 / max | best of 3 CPU median / p95 | wall new task median / p95 |"
+    ]
+    lines.append("|---|---|---|---|---|")
+    for mode in args.modes:
+        for q in queries[:3]:
+            try:
+                lib.query(**q, mode=mode)
+            except LibraryError:
+                pass
+        load0 = os.getloadavg()
+        rows = [r for r in _query_times(lib, queries, mode).values() if r is not None]
+        load1 = os.getloadavg()
+        ms = {k: [1e3 * r[k] for r in rows] for k in ("first_cpu_s", "best_cpu_s", "first_s")}
+        m = {
+            "tasks": len(rows),
+            "first_cpu_ms": [statistics.median(ms["first_cpu_s"]), _pct(ms["first_cpu_s"], 95), max(ms["first_cpu_s"])],
+            "best_cpu_ms": [statistics.median(ms["best_cpu_s"]), _pct(ms["best_cpu_s"], 95)],
+            "first_wall_ms": [statistics.median(ms["first_s"]), _pct(ms["first_s"], 95)],
+            "load_average": [load0, load1],
+        }
+        out["per_mode"][mode] = m
+        f, b, w = m["first_cpu_ms"], m["best_cpu_ms"], m["first_wall_ms"]
+        lines.append(
+            f"| {mode} | {m['tasks']} | {f[0]:.1f} / {f[1]:.1f} / {f[2]:.1f} ms | {b[0]:.1f} / {b[1]:.1f} ms "
+            f"| {w[0]:.1f} / {w[1]:.1f} ms |"
+        )
+    out["table"] = "\n".join(lines)
+    write_result(out, args.out)
+    print("\n".join(lines))
+    return 0
+
+
 def _pct(xs, p):
     return float(np.percentile(xs, p)) if xs else None
 
@@ -185,6 +222,11 @@ def main() -> int:
     )
     ap.add_argument(
         "--no-identity", action="store_true", help="skip the polish from the identity matrix (the comparison)"
+    )
+    ap.add_argument(
+        "--query-only",
+        action="store_true",
+        help="only the query pass (new-task and best-of-3 query times per mode; seconds): for a quiet moment",
     )
     args = ap.parse_args()
     librarypolish.HESSIAN_NEIGHBOURS = args.hessian_neighbours
@@ -209,6 +251,8 @@ def main() -> int:
         if not e["success"]
     ]
     queries = _held_out(args.queries, args.seed)
+    if args.query_only:
+        return _query_only(lib, queries, args)
     # warm-up: the first plan of a process loads the numba kernels
     warm = lib._load_task_script(lib._task(queries[0], args.modes[0]))[0]
     plan_cycle(lib.model, warm, args.modes[0])
