@@ -86,14 +86,36 @@ def default_model_path() -> Path:
     Looks inside the installed package first (wheel installs copy ``models/``
     to ``excavator_pin/models``), then at the source tree's top-level ``models/``.
     """
+    found = shipped_model_path("excavator_30t")
+    if found is None:
+        here = Path(__file__).resolve().parent
+        raise ModelError(
+            f"the default model excavator_30t was not found in {here / 'models'} "
+            f"nor {here.parent / 'models'}; reinstall excavator-pin"
+        )
+    return found
+
+
+def shipped_model_path(name: str) -> Path | None:
+    """Folder of the shipped model ``name`` (e.g. ``"excavator_20t"``), None when no shipped model has it.
+
+    Looks inside the installed package first (``excavator_pin/models``), then at the source tree's
+    top-level ``models/``.
+    """
+    if not name or Path(name).name != name:
+        return None
     here = Path(__file__).resolve().parent
-    for cand in (here / "models" / "excavator_30t", here.parent / "models" / "excavator_30t"):
+    for cand in (here / "models" / name, here.parent / "models" / name):
         if (cand / "machine.toml").is_file():
             return cand
-    raise ModelError(
-        f"the default model excavator_30t was not found in {here / 'models'} "
-        f"nor {here.parent / 'models'}; reinstall excavator-pin"
-    )
+    return None
+
+
+def shipped_model_names() -> list[str]:
+    """Names of the shipped models (sorted)."""
+    here = Path(__file__).resolve().parent
+    names = {c.name for base in (here / "models", here.parent / "models") if base.is_dir() for c in base.iterdir()}
+    return sorted(n for n in names if shipped_model_path(n) is not None)
 
 
 def load_model(path: str | Path | None = None) -> ExcavatorModel:
@@ -101,7 +123,9 @@ def load_model(path: str | Path | None = None) -> ExcavatorModel:
 
     Args:
         path: a model folder containing ``machine.toml``, or the path of a
-            ``machine.toml``; ``None`` loads the shipped default ``excavator_30t``.
+            ``machine.toml``, or the name of a shipped model (``excavator_30t``,
+            ``excavator_20t``, ``excavator_8t``) where no such path exists;
+            ``None`` loads the shipped default ``excavator_30t``.
 
     Returns:
         The validated :class:`ExcavatorModel`.
@@ -126,7 +150,13 @@ def load_model(path: str | Path | None = None) -> ExcavatorModel:
             if not machine_path.is_file():
                 raise ModelError(f"{p}: no machine.toml in this folder (expected a model folder or its machine.toml)")
         elif not p.exists():
-            raise ModelError(f"{p}: no such model folder or machine.toml")
+            shipped = shipped_model_path(str(path))
+            if shipped is None:
+                raise ModelError(
+                    f"{p}: no such model folder or machine.toml (shipped models, by name: "
+                    f"{', '.join(shipped_model_names())})"
+                )
+            folder, machine_path = shipped, shipped / "machine.toml"
         else:
             folder, machine_path = p.parent, p
     machine = _read_toml(machine_path)

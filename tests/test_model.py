@@ -153,6 +153,23 @@ def test_missing_file(tmp_path):
         ep.load_model(tmp_path / "no-model")
 
 
+def test_shipped_models_load_by_name(tmp_path, monkeypatch):
+    """A bare shipped name (no such path here) loads that shipped model's folder; an unknown name lists them."""
+    from excavator_pin.model import shipped_model_names, shipped_model_path
+
+    monkeypatch.chdir(tmp_path)
+    names = shipped_model_names()
+    assert {"excavator_30t", "excavator_20t", "excavator_8t"} <= set(names)
+    m = ep.load_model("excavator_20t")
+    ref = ep.load_model(shipped_model_path("excavator_20t"))
+    assert m.name == ref.name and m.folder == ref.folder and m.folder.name == "excavator_20t"
+    assert m.total_mass == pytest.approx(ref.total_mass, rel=0)
+    with pytest.raises(ep.ModelError, match="shipped models, by name: .*excavator_8t"):
+        ep.load_model("excavator_25t")
+    # a path always wins: a folder of that name here is read, not the shipped model
+    assert shipped_model_path("../excavator_20t") is None
+
+
 def test_errors_share_one_family():
     for cls in (ep.ModelError, ep.LoopClosureError, ep.PoseError):
         assert issubclass(cls, ep.ExcavatorPinError)

@@ -7,7 +7,9 @@ import sys
 
 from ..errors import ExcavatorPinError
 
-MODEL_HELP = "model folder or machine.toml (default: the shipped excavator_30t)"
+MODEL_HELP = (
+    "model folder or machine.toml, or a shipped model by name: excavator_30t (the default), excavator_20t, excavator_8t"
+)
 #: what each folder-writing command leaves in --out (an older output without marker may hold only these)
 PLAN_FILES = ("result.json", "trajectory.csv", "result.npz", "*.png", "cycle.html")
 COMPARE_FILES = ("*_force.png", "force_errors.json")
