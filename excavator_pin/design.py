@@ -34,6 +34,7 @@ import pinocchio as pin
 
 from .closure import Phi, close_loops
 from .dynamics import inverse_dynamics, inverse_dynamics_trajectory
+from .errors import ModelError
 from .model import ExcavatorModel
 
 __all__ = ["AngleRange", "DesignChecks", "HoldingCheck", "ToggleCheck", "design_checks"]
@@ -236,7 +237,10 @@ def _points(model: ExcavatorModel, q: np.ndarray) -> dict[str, np.ndarray]:
         ("F", "side_link_pivot"),
         ("J", "h_link_pivot"),
     ):
-        pts[key] = d.oMi[m.getJointId(joint)].translation[[0, 2]].copy()
+        name = model.joint_name(joint)  # an imported model keeps its own joint names ([roles] of machine.toml)
+        if not m.existJointName(name):
+            raise ModelError(f"{model.urdf_path}: no joint {name!r} (the role {joint} of machine.toml [roles])")
+        pts[key] = d.oMi[m.getJointId(name)].translation[[0, 2]].copy()
     loops = {lp.name: lp for lp in model.loops}
     for key, loop in (("E", "boom_cylinder"), ("Q", "arm_cylinder"), ("G", "bucket_fourbar")):
         pts[key] = d.oMf[loops[loop].frame_b].translation[[0, 2]].copy()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -169,3 +170,51 @@ def test_report_is_json_and_text(checks):
     assert sum(ln.strip().startswith("holding") for ln in lines) == 3
     assert any("bucket digging 180.5 kN, arm crowd 134.1 kN" in ln for ln in lines)
     assert math.isfinite(checks.toggle.extend_margin)
+
+
+# --------------------------------------------------------------------------
+# Imported models keep their own joint names: the checks resolve them through [roles]
+# --------------------------------------------------------------------------
+def _renamed_urdf(model, folder):
+    """The shipped URDF with every link and joint renamed u_*, and its role map (cut-open loops listed)."""
+    import re
+
+    data = Path(__file__).parent / "data"
+    src = (model.folder / "excavator.urdf").read_text()
+    names = {n: f"u_{n}" for n in re.findall(r'<(?:link|joint) name="([^"]+)"', src)}
+    (folder / "mine.urdf").write_text(
+        re.sub(r'(name|link)="([^"]+)"', lambda mt: f'{mt[1]}="{names.get(mt[2], mt[2])}"', src)
+    )
+    roles = (data / "excavator_mjcf_roles.toml").read_text().replace('site = "teeth"', 'frame = "u_bucket_tip"')
+    for r in ep.model.TOPOLOGY:
+        roles = re.sub(rf'^{r} = "[^"]+"', f'{r} = "u_{r}"', roles, flags=re.M)
+    for lp in model.loops:
+        roles += (
+            f'\n[[loop]]\nlink_a = "u_{lp.link_a}"\npoint_a = {lp.point_a.tolist()}\n'
+            f'link_b = "u_{lp.link_b}"\npoint_b = {lp.point_b.tolist()}\n'
+        )
+    (folder / "roles.toml").write_text(roles)
+    return folder / "mine.urdf", folder / "roles.toml"
+
+
+@pytest.mark.parametrize("kind", ["mjcf", "urdf"])
+def test_design_checks_on_an_imported_model(model, checks, tmp_path, kind):
+    """An imported model (its own joint names, mapped in [roles]) gives the shipped model's checks."""
+    from excavator_pin.importers import import_model
+
+    data = Path(__file__).parent / "data"
+    if kind == "mjcf":
+        src, roles = data / "excavator_mjcf.xml", data / "excavator_mjcf_roles.toml"
+    else:
+        src, roles = _renamed_urdf(model, tmp_path)
+    import_model(src, roles, tmp_path / "imp")
+    imp = ep.load_model(tmp_path / "imp")
+    assert imp.joint_name("boom_pivot") != "boom_pivot"  # the user's names, not ours
+    d = design_checks(imp)
+    for a, b in zip(d.transmission, checks.transmission):
+        assert a.name == b.name
+        assert a.min_deg == pytest.approx(b.min_deg, abs=1e-6) and a.max_deg == pytest.approx(b.max_deg, abs=1e-6)
+    for a, b in zip(d.holding, checks.holding):
+        assert a.needed == pytest.approx(b.needed, rel=1e-4) and a.direction == b.direction
+    assert d.toggle.margin_deg == pytest.approx(checks.toggle.margin_deg, abs=1e-6)
+    assert d.bucket_digging_force == pytest.approx(checks.bucket_digging_force, rel=1e-6)
