@@ -134,8 +134,7 @@ def chain_between(b: Between, idx: np.ndarray, w: np.ndarray, rows: tuple, B0: n
     d_feature[idx[p, s], j]``.
     """
     _, p, j = rows
-    n = len(p)
     nodes = idx[p]  # (n, S)
-    g = np.einsum("nf,nsfa->nsa", b.d_point[p, j], b.d_feature[nodes, j[:, None]])  # (n, S, na)
-    G = np.einsum("nsl,nsa->nla", B0[nodes] * w[p][:, :, None], g)
-    return G.reshape(n, -1)
+    g = np.matmul(b.d_point[p, j][:, None, None, :], b.d_feature[nodes, j[:, None]])[:, :, 0, :]  # (n, S, na)
+    Bw = B0[nodes] * w[p][:, :, None]  # (n, S, nfree)
+    return np.matmul(Bw.transpose(0, 2, 1), g).reshape(len(p), -1)
