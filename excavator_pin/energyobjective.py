@@ -138,7 +138,7 @@ def engine_power_reference(
             for j in p:
                 Qv[j] = Qv[j] + fv / len(p)
                 Qg[j] = Qg[j] + fg / len(p)
-    if n == 2:  # balance: q1 = clip(total / 2, Q1, Q1 + shared), q2 = total - q1 (circuit._balanced)
+    if n == 2:  # balance: q1 = clip(total / 2, Q1, Q1 + shared), q2 = total - q1 (circuitstate.balanced_flows)
         tv, tg = Qv[0] + Qv[1] + sv, Qg[0] + Qg[1] + sg
         lo, hi = Qv[0], Qv[0] + sv
         below, above = tv / 2 < lo, tv / 2 > hi
