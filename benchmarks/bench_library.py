@@ -10,11 +10,11 @@
 
    * the query time of :meth:`MotionLibrary.query` (generation with the task's script and the dense
      re-check of every constraint), measured in a pass of its own over the held-out tasks before
-     anything else runs on them: the first call of each task with the caches that hold per-task values
-     emptied (the poses' inverse kinematics, the truck's placement check, the dig's client of that
-     grade: what a new task costs; :func:`_fresh`), then the best of 3 further calls; CPU and wall
-     times, the load average over the pass; and the generator alone (parameters -> control points and
-     durations);
+     anything else runs on them: each task 3 times with the caches that hold per-task values emptied
+     before each call (the poses' inverse kinematics, the truck's placement check, the dig's client of
+     that grade: what a new task costs; :func:`_fresh`; the best of the 3 and the first alone), then the
+     best of 3 calls with those caches filled; CPU and wall times, the load average over the pass; and
+     the generator alone (parameters -> control points and durations);
    * whether the generated motion already holds every limit on the re-check grid, and its largest ratio;
      the query with ``dense=True`` (the re-check on the grid the nearest plans needed): CPU time, verdict;
    * ``retime=True``: the phases that break a limit slowed down until every limit holds: time, whether
@@ -138,18 +138,25 @@ def _fresh(lib: MotionLibrary) -> None:
 
 
 def _query_times(lib: MotionLibrary, queries: list[dict], mode: str) -> dict:
-    """Per held-out task (key: its parameters as JSON): the first call's CPU and wall time after :func:`_fresh`,
-    and the best of 3 further calls (s); None for a task refused (outside the hull)."""
+    """Per held-out task (key: its parameters as JSON), CPU and wall times (s): ``first`` the first call after
+    :func:`_fresh` (one sample, as other jobs on the machine left it), ``new`` the best of 3 calls each after
+    :func:`_fresh` (what a new task costs, the other jobs' interference suppressed), ``best`` the best of 3
+    calls with the task's caches filled; None for a task refused (outside the hull)."""
     out = {}
     for q in queries:
-        _fresh(lib)
-        t, c = time.perf_counter(), time.process_time()
-        try:
-            lib.query(**q, mode=mode)
-        except LibraryError:
+        new, new_cpu = [], []
+        for _ in range(3):
+            _fresh(lib)
+            t, c = time.perf_counter(), time.process_time()
+            try:
+                lib.query(**q, mode=mode)
+            except LibraryError:
+                break
+            new.append(time.perf_counter() - t)
+            new_cpu.append(time.process_time() - c)
+        if not new:
             out[json.dumps(q, sort_keys=True)] = None
             continue
-        first, first_cpu = time.perf_counter() - t, time.process_time() - c
         times, cpus = [], []
         for _ in range(3):
             t, c = time.perf_counter(), time.process_time()
@@ -157,8 +164,10 @@ def _query_times(lib: MotionLibrary, queries: list[dict], mode: str) -> dict:
             times.append(time.perf_counter() - t)
             cpus.append(time.process_time() - c)
         out[json.dumps(q, sort_keys=True)] = {
-            "first_s": first,
-            "first_cpu_s": first_cpu,
+            "first_s": new[0],
+            "first_cpu_s": new_cpu[0],
+            "new_s": min(new),
+            "new_cpu_s": min(new_cpu),
             "best_s": min(times),
             "best_cpu_s": min(cpus),
         }
@@ -170,9 +179,10 @@ def _query_only(lib: MotionLibrary, queries: list[dict], args) -> int:
     out = {"command": "python benchmarks/bench_library.py " + " ".join(sys.argv[1:]), "per_mode": {}}
     out["code"] = os.environ.get("BENCH_CODE", "the working tree")
     lines = [
-        "| mode | tasks | new task CPU median / p95 / max | best of 3 CPU median / p95 | wall new task median / p95 |"
+        "| mode | tasks | new task CPU (best of 3) median / p95 / max | first call CPU median / p95 "
+        "| caches filled CPU median / p95 | new task wall median / p95 |"
     ]
-    lines.append("|---|---|---|---|---|")
+    lines.append("|---|---|---|---|---|---|")
     for mode in args.modes:
         for q in queries[:3]:
             try:
@@ -182,19 +192,21 @@ def _query_only(lib: MotionLibrary, queries: list[dict], args) -> int:
         load0 = os.getloadavg()
         rows = [r for r in _query_times(lib, queries, mode).values() if r is not None]
         load1 = os.getloadavg()
-        ms = {k: [1e3 * r[k] for r in rows] for k in ("first_cpu_s", "best_cpu_s", "first_s")}
+        ms = {k: [1e3 * r[k] for r in rows] for k in ("new_cpu_s", "first_cpu_s", "best_cpu_s", "new_s")}
         m = {
             "tasks": len(rows),
-            "first_cpu_ms": [statistics.median(ms["first_cpu_s"]), _pct(ms["first_cpu_s"], 95), max(ms["first_cpu_s"])],
+            "new_cpu_ms": [statistics.median(ms["new_cpu_s"]), _pct(ms["new_cpu_s"], 95), max(ms["new_cpu_s"])],
+            "first_cpu_ms": [statistics.median(ms["first_cpu_s"]), _pct(ms["first_cpu_s"], 95)],
             "best_cpu_ms": [statistics.median(ms["best_cpu_s"]), _pct(ms["best_cpu_s"], 95)],
-            "first_wall_ms": [statistics.median(ms["first_s"]), _pct(ms["first_s"], 95)],
+            "new_wall_ms": [statistics.median(ms["new_s"]), _pct(ms["new_s"], 95)],
             "load_average": [load0, load1],
+            "rows": rows,
         }
         out["per_mode"][mode] = m
-        f, b, w = m["first_cpu_ms"], m["best_cpu_ms"], m["first_wall_ms"]
+        n, f, b, w = m["new_cpu_ms"], m["first_cpu_ms"], m["best_cpu_ms"], m["new_wall_ms"]
         lines.append(
-            f"| {mode} | {m['tasks']} | {f[0]:.1f} / {f[1]:.1f} / {f[2]:.1f} ms | {b[0]:.1f} / {b[1]:.1f} ms "
-            f"| {w[0]:.1f} / {w[1]:.1f} ms |"
+            f"| {mode} | {m['tasks']} | {n[0]:.1f} / {n[1]:.1f} / {n[2]:.1f} ms | {f[0]:.1f} / {f[1]:.1f} ms "
+            f"| {b[0]:.1f} / {b[1]:.1f} ms | {w[0]:.1f} / {w[1]:.1f} ms |"
         )
     out["table"] = "\n".join(lines)
     write_result(out, args.out)
@@ -316,6 +328,8 @@ def main() -> int:
                     "query_cpu_s": qt["best_cpu_s"],
                     "query_first_s": qt["first_s"],
                     "query_first_cpu_s": qt["first_cpu_s"],
+                    "query_new_s": qt["new_s"],
+                    "query_new_cpu_s": qt["new_cpu_s"],
                     "generator_s": gen_only,
                     "generated_success": gen.success,
                     "generated_max_ratio": worst,
@@ -354,7 +368,7 @@ def main() -> int:
                 }
             )
             print(
-                f"{mode} {q}: query {qt['first_cpu_s'] * 1e3:.1f} ms CPU (first call), "
+                f"{mode} {q}: query {qt['new_cpu_s'] * 1e3:.1f} ms CPU (a new task), "
                 f"generated ok {gen.success} (max ratio {worst:.4f}), "
                 f"polish {polish_s:.2f} s ({polish_cpu:.2f} CPU, it {sum(ph.iterations for ph in pol.phases)}) "
                 f"{pol.success} {pol.duration:.3f} s, "
@@ -402,7 +416,12 @@ def main() -> int:
             "query_cpu_ms_median": 1e3 * statistics.median(r["query_cpu_s"] for r in rows),
             "query_cpu_ms_p95": 1e3 * _pct([r["query_cpu_s"] for r in rows], 95),
             "query_cpu_ms_max": 1e3 * max(r["query_cpu_s"] for r in rows),
-            # the first call of each task after _fresh (what a new task costs), in the query pass of its own
+            # a new task (after _fresh): the best of 3 calls and the first call alone, in the query pass of its own
+            "query_new_ms_median": 1e3 * statistics.median(r["query_new_s"] for r in rows),
+            "query_new_ms_p95": 1e3 * _pct([r["query_new_s"] for r in rows], 95),
+            "query_new_cpu_ms_median": 1e3 * statistics.median(r["query_new_cpu_s"] for r in rows),
+            "query_new_cpu_ms_p95": 1e3 * _pct([r["query_new_cpu_s"] for r in rows], 95),
+            "query_new_cpu_ms_max": 1e3 * max(r["query_new_cpu_s"] for r in rows),
             "query_first_ms_median": 1e3 * statistics.median(r["query_first_s"] for r in rows),
             "query_first_ms_p95": 1e3 * _pct([r["query_first_s"] for r in rows], 95),
             "query_first_cpu_ms_median": 1e3 * statistics.median(r["query_first_cpu_s"] for r in rows),
@@ -442,7 +461,8 @@ def main() -> int:
         }
     table = [
         "| mode | plans (failed) | held-out tasks queried (refused: outside the hull) "
-        "| query CPU median / p95 / max, a new task (best of 3: median / p95; wall median / p95) "
+        "| query CPU, a new task (best of 3): median / p95 / max (first call alone: p95; caches filled: median; "
+        "wall: median / p95) "
         "| generator alone | feasible as generated | "
         "generated vs cold duration | retimed: feasible, vs cold duration median (max), CPU "
         "| polish / cold CPU median | speed-up (CPU) median (min) | polish ok where cold ok "
@@ -455,9 +475,9 @@ def main() -> int:
         ok_cold = m["cold_success"]
         table.append(
             f"| {mode} | {n_plans} ({n_failed}) | {m['queries']} ({m['refused_outside_hull']}) "
-            f"| {m['query_first_cpu_ms_median']:.1f} / {m['query_first_cpu_ms_p95']:.1f} / "
-            f"{m['query_first_cpu_ms_max']:.1f} ms ({m['query_cpu_ms_median']:.1f} / {m['query_cpu_ms_p95']:.1f} ms; "
-            f"{m['query_first_ms_median']:.1f} / {m['query_first_ms_p95']:.1f} ms) | "
+            f"| {m['query_new_cpu_ms_median']:.1f} / {m['query_new_cpu_ms_p95']:.1f} / "
+            f"{m['query_new_cpu_ms_max']:.1f} ms ({m['query_first_cpu_ms_p95']:.1f}; {m['query_cpu_ms_median']:.1f}; "
+            f"{m['query_new_ms_median']:.1f} / {m['query_new_ms_p95']:.1f} ms) | "
             f"{m['generator_ms_median']:.2f} ms | {m['generated_feasible_fraction'] * 100:.0f} % "
             f"(max ratio median {m['generated_max_ratio_median']:.4f}) | "
             f"{m['generated_duration_gap_median'] * 100:+.2f} % | {m['retimed_feasible_fraction'] * 100:.0f} %, "
