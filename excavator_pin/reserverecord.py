@@ -70,9 +70,11 @@ class Attempt:
         if not self.planned:
             return f"#{self.index} {what} at reserve {rs}: plan FAILED ({_short(self.reason)})"
         t = self.tracking
-        mm = "/".join(f"{e['max']:.0f}" for e in t.get("tracking_mm", {}).values())
-        sw = t.get("swing_deg", {}).get("max", float("nan"))
-        verdict = "tracked" if self.tracked else f"FAILED-to-track ({_short(self.reason)})"
+        mm = "/".join(f"{e['max']:.0f}" if e["max"] is not None else "-" for e in t.get("tracking_mm", {}).values())
+        sw = t.get("swing_deg", {}).get("max")
+        sw = float("nan") if sw is None else sw  # None: an unfinished run reached no sample
+        failed = "UNFINISHED" if t.get("verdict") == "UNFINISHED" else "FAILED-to-track"
+        verdict = "tracked" if self.tracked else f"{failed} ({_short(self.reason)})"
         took = f"cycle {self.duration:.3f} s"
         if self.kind == "phase":
             took = f"{'+'.join(self.phases)} {sum(self.phase_durations[p] for p in self.phases):.3f} s ({took})"

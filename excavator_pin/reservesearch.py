@@ -471,6 +471,6 @@ def _blamed(a: Attempt, sim: SimulationOptions) -> list[str]:
     }
     ends = np.cumsum([a.phase_durations[p] for p in a.phases])
     for e in a.tracking.get("peak_pressure_MPa", {}).values():
-        if e["peak"] > e["setting"] and e.get("at_s") is not None:
+        if e["peak"] is not None and e["peak"] > e["setting"] and e.get("at_s") is not None:  # None: not reached
             out.add(a.phases[min(int(np.searchsorted(ends, e["at_s"])), len(a.phases) - 1)])
     return [p for p in a.phases if p in out]

@@ -30,8 +30,9 @@ and the pump lines (Pa). Per right-hand side:
 
 Integration: SciPy ``solve_ivp`` (LSODA by default: the pressures are stiff), output every ``dt_out``; the
 right-hand side logs progress every simulated second and stops the run at a wall-time guard (the result then
-says so and is not a pass). Verdict: FAILED-to-track when a cylinder's stroke error exceeds ``tol_stroke``,
-the swing error ``tol_swing``, or any relief's setting is exceeded (main, port, swing).
+says so and is not a pass: the figures cover the samples reached, NaN / JSON null where none was, and the verdict
+is UNFINISHED unless what was reached already failed). Verdict: FAILED-to-track when a cylinder's stroke error
+exceeds ``tol_stroke``, the swing error ``tol_swing``, or any relief's setting is exceeded (main, port, swing).
 """
 
 from __future__ import annotations
@@ -42,7 +43,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from .circuitspec import circuit_spec
 from .dynamics import inverse_dynamics
@@ -116,8 +116,13 @@ class SimulationResult:
         relief_volume: name -> oil through the main / port / swing reliefs (m^3).
         pump_energy: pump hydraulic energy ``int p_s Q_p dt`` (J); relief_energy (J).
         planned_pump_energy: the steady-state circuit's hydraulic energy of the plan (J).
-        failed: the plan was not followed; reasons: why (empty when it was).
-        finished: the integration reached the end (False: the wall-time guard or the integrator stopped).
+        failed: the plan was not shown to be followed (a measured failure, or an unfinished run); reasons: why
+            (empty when it was followed).
+        finished: the integration reached the end (False: the wall-time guard or the integrator stopped; the
+            figures then cover the samples reached, NaN = no sample reached).
+        verdict: ``"tracked"``, ``"FAILED-to-track"`` (a measured error or relief opening) or ``"UNFINISHED"``
+            (stopped early with nothing measured against the plan yet; ``failed`` is True as well).
+        planned_duration: the simulated phases' planned duration (s); phases_planned: their names.
         wall_time: s; nfev: right-hand side evaluations.
         tol_stroke, tol_swing: the verdict's tolerances (m, rad).
         per_phase: phase -> ``stroke_max`` (3,) (m) and ``swing_max`` (rad) of that phase's samples.
@@ -153,16 +158,25 @@ class SimulationResult:
     tol_swing: float = math.radians(2.0)
     per_phase: dict = field(default_factory=dict)
     peak_at: dict = field(default_factory=dict)
+    verdict: str = ""
+    planned_duration: float = math.nan
+    phases_planned: list = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if not self.verdict:
+            self.verdict = "FAILED-to-track" if self.failed else "tracked"
 
     def to_dict(self) -> dict:
-        """The summary as JSON-ready numbers (mm, deg, MPa, kJ, L, s)."""
+        """The summary as JSON-ready numbers (mm, deg, MPa, kJ, L, s; a figure not reached is NaN = JSON null)."""
         names = ("boom", "arm", "bucket")
         return {
-            "verdict": "FAILED-to-track" if self.failed else "tracked",
+            "verdict": self.verdict,
             "failed": self.failed,
             "reasons": list(self.reasons),
             "finished": self.finished,
-            "duration_s": float(self.t[-1] - self.t[0]) if len(self.t) else 0.0,
+            "duration_s": float(self.t[-1] - self.t[0]) if len(self.t) else math.nan,
+            "planned_duration_s": self.planned_duration,
+            "phases_not_reached": [p for p in self.phases_planned if p not in self.per_phase],
             "tracking_mm": {
                 n: {"max": 1e3 * float(self.stroke_error_max[i]), "rms": 1e3 * float(self.stroke_error_rms[i])}
                 for i, n in enumerate(names)
@@ -269,6 +283,37 @@ def _derivatives(model, circ: Circuit, y, u, f0, payload, tip, lo, hi) -> np.nda
     return np.concatenate([qd, acc, dph, dpr, [dpa, dpb], dps])
 
 
+def _integrate(rhs, t_end, y0, t_eval, opt, atol):
+    """``solve_ivp``'s own step loop (same steps, same dense-output samples), keeping the samples reached.
+
+    Returns ``(T (N,), Y (N, n), status, message)``: status 0 = reached ``t_end``, -1 = the integrator failed,
+    ``"guard"`` = the wall-time guard stopped it (the samples before that step are kept).
+    """
+    from scipy.integrate._ivp.ivp import METHODS
+
+    solver = METHODS[opt.method](rhs, 0.0, y0, t_end, rtol=opt.rtol, atol=atol, max_step=opt.max_step)
+    ts, ys, i, status, message = [], [], 0, None, ""
+    while status is None:
+        try:
+            message = solver.step()
+        except _WallTimeError:
+            status = "guard"
+            break
+        if solver.status == "finished":
+            status = 0
+        elif solver.status == "failed":
+            status = -1
+            break
+        j = int(np.searchsorted(t_eval, solver.t, side="right"))
+        if j > i:
+            ts.append(t_eval[i:j])
+            ys.append(solver.dense_output()(t_eval[i:j]))
+            i = j
+    if not ts:
+        return np.empty(0), np.empty((0, len(y0))), status, message or ""
+    return np.concatenate(ts), np.hstack(ys).T, status, message or ""
+
+
 def simulate_cycle(
     model: ExcavatorModel, result, options: SimulationOptions | None = None, *, script=None
 ) -> SimulationResult:
@@ -312,7 +357,7 @@ def simulate_cycle(
             wall = time.perf_counter() - start
             log.info("simulate: t = %.1f s (wall %.1f s, %d evaluations)", t, wall, clock["nfev"])
             clock["next"] = math.floor(t) + 1.0
-        if clock["nfev"] % 200 == 0 and time.perf_counter() > deadline:
+        if time.perf_counter() > deadline:  # every call (~0.1 us against the call's ~100 us)
             raise _WallTimeError
         u, phase, f0 = control(t, y[:4], y[4:8])
         payload, tip = plan.loads(t, phase, float(y[0]))
@@ -334,18 +379,14 @@ def simulate_cycle(
     t_eval = np.arange(0.0, t_end + 1e-9, opt.dt_out)
     atol = np.concatenate([np.full(4, 1e-6), np.full(4, 1e-5), np.full(len(y0) - 8, 10.0 * opt.atol_scale)])
     finished, reasons = True, []
-    try:
-        sol = solve_ivp(
-            rhs, (0.0, t_end), y0, method=opt.method, t_eval=t_eval, rtol=opt.rtol, atol=atol, max_step=opt.max_step
-        )
-        Y, T = sol.y.T, sol.t
-        if sol.status != 0:
-            finished = False
-            reasons.append(f"the integrator stopped at t = {T[-1] if len(T) else 0:.2f} s: {sol.message}")
-    except _WallTimeError:
+    T, Y, status, message = _integrate(rhs, t_end, y0, t_eval, opt, atol)
+    if status == "guard":
         finished = False
-        reasons.append(f"unfinished: the wall-time guard of {opt.wall_limit:.0f} s stopped the run")
-        Y, T = np.empty((0, len(y0))), np.empty(0)
+        reached = f"t = {T[-1]:.2f} s of {t_end:.2f} s" if len(T) else f"no output sample of {t_end:.2f} s"
+        reasons.append(f"unfinished: the wall-time guard of {opt.wall_limit:.3g} s stopped the run at {reached}")
+    elif status != 0:
+        finished = False
+        reasons.append(f"the integrator stopped at t = {T[-1] if len(T) else 0:.2f} s: {message}")
     wall = time.perf_counter() - start
     return _summarise(model, plan, circ, opt, T, Y, control, finished, reasons, wall, clock["nfev"])
 
@@ -362,20 +403,20 @@ def _summarise(model, plan, circ, opt, T, Y, control, finished, reasons, wall, n
     ph, pr, pa, pb, ps = Y[:, 8:11], Y[:, 11:14], Y[:, 14], Y[:, 15], Y[:, 16:]
     fl = circ.flows(qa[:, 1:], ph, pr, pa, pb, ps, U, F0)
     err = qa - ref
-    zero = np.zeros(3)
-    emax = np.max(np.abs(err[:, 1:]), axis=0) if n else zero
-    erms = np.sqrt(np.mean(err[:, 1:] ** 2, axis=0)) if n else zero
-    smax = float(np.max(np.abs(err[:, 0]))) if n else 0.0
-    srms = float(np.sqrt(np.mean(err[:, 0] ** 2))) if n else 0.0
+    nan3 = np.full(3, np.nan)  # no sample reached: the figures were not measured (JSON null, "not reached")
+    emax = np.max(np.abs(err[:, 1:]), axis=0) if n else nan3
+    erms = np.sqrt(np.mean(err[:, 1:] ** 2, axis=0)) if n else nan3
+    smax = float(np.max(np.abs(err[:, 0]))) if n else math.nan
+    srms = float(np.sqrt(np.mean(err[:, 0] ** 2))) if n else math.nan
 
     def integral(x):
-        return float(np.trapezoid(x, T)) if n > 1 else 0.0
+        return float(np.trapezoid(x, T)) if n > 1 else (0.0 if n else math.nan)
 
     where = {}
 
     def peak(x: np.ndarray, name: str) -> float:
         if not n:
-            return 0.0
+            return math.nan
         k = int(np.argmax(np.max(x, axis=1)))
         where[name] = (float(T[k]), phase[k])
         return float(np.max(x[k]))
@@ -398,28 +439,30 @@ def _summarise(model, plan, circ, opt, T, Y, control, finished, reasons, wall, n
         e = np.abs(err[sel])
         per_phase[name] = {"stroke_max": e[:, 1:].max(axis=0), "swing_max": float(e[:, 0].max())}
     relief_volume = {
-        "main": integral(fl["q_main"].sum(axis=1)) if n else 0.0,
-        "port": integral(fl["q_port"].sum(axis=1)) if n else 0.0,
-        "swing": integral(fl["q_swing_relief"].sum(axis=1)) if n else 0.0,
+        "main": integral(fl["q_main"].sum(axis=1)) if n else math.nan,
+        "port": integral(fl["q_port"].sum(axis=1)) if n else math.nan,
+        "swing": integral(fl["q_swing_relief"].sum(axis=1)) if n else math.nan,
     }
     relief_energy = integral(
         (ps * fl["q_main"]).sum(axis=1) + (np.concatenate([ph, pr], axis=1) * fl["q_port"]).sum(axis=1)
         + (np.column_stack([pa, pb]) * fl["q_swing_relief"]).sum(axis=1)
-    ) if n else 0.0  # fmt: skip
+    ) if n else math.nan  # fmt: skip
     st = plan.state
     planned = float(np.trapezoid(st.hydraulic_power, plan.t))
     names = ("boom", "arm", "bucket")
+    unfinished = len(reasons)  # the reasons so far say why the run stopped early; the rest are measured
     for i in range(3):
         if emax[i] > opt.tol_stroke:
-            reasons.append(f"{names[i]} stroke error {1e3 * emax[i]:.0f} mm > {1e3 * opt.tol_stroke:.0f} mm")
+            reasons.append(f"{names[i]} stroke error {1e3 * emax[i]:.1f} mm > {1e3 * opt.tol_stroke:.1f} mm")
     if smax > opt.tol_swing:
         reasons.append(f"swing error {math.degrees(smax):.2f} deg > {math.degrees(opt.tol_swing):.2f} deg")
     for name, (p, setting) in peaks.items():
         if p > setting:
             t_at, ph_at = where[name]
             over = f"{(p - setting) / 1e3:.0f} kPa" if p - setting >= 0.5e3 else f"{p - setting:.0f} Pa"
+            dig = 2 if p - setting >= 5e3 else 4  # enough digits that the peak differs from the setting
             reasons.append(
-                f"{name} opened: peak {p / 1e6:.2f} MPa > setting {setting / 1e6:.2f} MPa (by {over}) "
+                f"{name} opened: peak {p / 1e6:.{dig}f} MPa > setting {setting / 1e6:.{dig}f} MPa (by {over}) "
                 f"at t = {t_at:.2f} s ({ph_at})"
             )
     return SimulationResult(
@@ -440,11 +483,14 @@ def _summarise(model, plan, circ, opt, T, Y, control, finished, reasons, wall, n
         swing_error_rms=srms,
         peaks=peaks,
         relief_volume=relief_volume,
-        pump_energy=integral((ps * fl["q_pump"]).sum(axis=1)) if n else 0.0,
+        pump_energy=integral((ps * fl["q_pump"]).sum(axis=1)) if n else math.nan,
         relief_energy=relief_energy,
         planned_pump_energy=planned,
         failed=bool(reasons) or not finished,
         reasons=reasons,
+        verdict="FAILED-to-track" if len(reasons) > unfinished else ("UNFINISHED" if not finished else "tracked"),
+        planned_duration=float(plan.t[-1]),
+        phases_planned=list(dict.fromkeys(str(x) for x in plan.phase)),
         finished=finished,
         wall_time=wall,
         nfev=nfev,

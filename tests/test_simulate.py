@@ -15,6 +15,7 @@ import contextlib
 import io
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pinocchio as pin
@@ -26,6 +27,7 @@ from excavator_pin.circuitspec import circuit_spec
 from excavator_pin.dynamics import inverse_dynamics
 from excavator_pin.logs import read_log, write_log
 from excavator_pin.openloop import simulate_openings
+from excavator_pin.outputs import dumps
 from excavator_pin.simulate import SimulationOptions, forward_dynamics, simulate_cycle
 from excavator_pin.valves import Circuit, ValveParameters, orifice_root
 
@@ -267,9 +269,100 @@ def test_cli_reports_failure_to_track(planned, tmp_path):
     assert foreign.read_text() == "a,b\n1,2\n"
 
 
-def test_wall_time_guard(model, planned):
+def _fake_clock(monkeypatch, step: float = 1e-3) -> None:
+    """``time.perf_counter`` in the simulator advances ``step`` s per reading (a deterministic guard)."""
+    import excavator_pin.simulate as simulate
+
+    clock = {"t": 0.0}
+
+    def fake() -> float:
+        clock["t"] += step
+        return clock["t"]
+
+    monkeypatch.setattr(simulate.time, "perf_counter", fake)
+
+
+def test_wall_time_guard(model, planned, monkeypatch):
+    """A run stopped before its first output sample: nothing is measured, so every figure is NaN (JSON null),
+    the verdict is UNFINISHED (not FAILED-to-track), ``failed`` stays True (not a pass) and the guard's
+    seconds are printed with their digits."""
+    _fake_clock(monkeypatch)
     s = simulate_cycle(model, planned, SimulationOptions(phases=("dump",), wall_limit=1e-3))
-    assert not s.finished and s.failed and "wall-time guard" in s.reasons[0]
+    assert not s.finished and s.failed and "wall-time guard of 0.001 s" in s.reasons[0]
+    assert s.verdict == "UNFINISHED" and len(s.reasons) == 1
+    d = json.loads(dumps(s.to_dict()))
+    assert d["verdict"] == "UNFINISHED" and d["failed"] and not d["finished"]
+    assert d["duration_s"] is None and d["phases_not_reached"] == ["dump"]
+    assert all(e["max"] is None and e["rms"] is None for e in d["tracking_mm"].values())
+    assert d["swing_deg"]["max"] is None and d["pump_energy_kJ"] is None
+    assert all(e["peak"] is None and e["setting"] > 0 for e in d["peak_pressure_MPa"].values())
+
+
+def test_wall_time_guard_keeps_the_samples_reached(model, planned, monkeypatch):
+    """A guard that fires part-way (a deterministic fake clock: 1 ms per reading): the samples before it are
+    kept and are those of the whole run (the same steps as an unguarded run), the figures cover them, and a run
+    whose reached part tracks is UNFINISHED; the text says what was not reached."""
+    from excavator_pin.cli.hydraulic import _simulation_lines
+
+    opt = SimulationOptions(phases=("dump",), wall_limit=120.0)
+    full = simulate_cycle(model, planned, opt)
+    _fake_clock(monkeypatch)
+    part = simulate_cycle(model, planned, replace(opt, wall_limit=0.3))
+    assert not part.finished and part.verdict == "UNFINISHED", part.reasons
+    n = len(part.t)
+    assert 0 < n < len(full.t)
+    np.testing.assert_array_equal(part.t, full.t[:n])
+    np.testing.assert_allclose(part.qa, full.qa[:n], rtol=0, atol=1e-12)
+    err = np.max(np.abs(full.qa[:n, 1:] - full.qa_plan[:n, 1:]), axis=0)
+    np.testing.assert_allclose(part.stroke_error_max, err, rtol=1e-12)
+    d = part.to_dict()
+    assert d["duration_s"] == pytest.approx(part.t[-1]) and d["planned_duration_s"] == pytest.approx(full.t[-1])
+    text = "\n".join(_simulation_lines(d, model.name, "plan", "min-torque", 50.0))
+    assert "over the samples reached" in text and f"{d['duration_s']:.2f} s of" in text
+
+
+def test_integrate_matches_solve_ivp():
+    """The step loop that keeps the samples reached gives solve_ivp's own samples (a stiff linear system)."""
+    from scipy.integrate import solve_ivp
+
+    from excavator_pin.simulate import _integrate
+
+    A = np.array([[-1.0, 0.0, 0.0], [1.0, -1e3, 0.0], [0.0, 2.0, -10.0]])
+
+    def rhs(t, y):
+        return A @ y + np.array([np.sin(t), 0.0, 1.0])
+
+    y0 = np.array([1.0, 0.0, -1.0])
+    t_eval = np.arange(0.0, 2.0 + 1e-9, 0.01)
+    opt = SimulationOptions()
+    atol = np.full(3, 1e-6)
+    ref = solve_ivp(rhs, (0.0, 2.0), y0, method="LSODA", t_eval=t_eval, rtol=opt.rtol, atol=atol, max_step=0.01)
+    T, Y, status, _ = _integrate(rhs, 2.0, y0, t_eval, opt, atol)
+    assert status == 0 and ref.status == 0
+    np.testing.assert_array_equal(T, ref.t)
+    np.testing.assert_array_equal(Y, ref.y.T)
+
+
+def test_cli_prints_not_reached(planned, tmp_path, monkeypatch):
+    """``simulate --wall-limit``: "not reached" in the text, null in --json, UNFINISHED, exit status 1."""
+    from excavator_pin.cli import main
+
+    _fake_clock(monkeypatch)
+    folder = tmp_path / "plan"
+    planned.save(folder)
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = main(["simulate", str(folder), "--phases", "dump", "--wall-limit", "0.0005"])
+    text = buf.getvalue()
+    assert rc == 1
+    assert "UNFINISHED (not a pass): unfinished: the wall-time guard of 0.0005 s" in text, text
+    assert "FAILED-to-track" not in text and " 0.0 mm" not in text and "0.00 MPa" not in text
+    assert "boom    max not reached" in text and "dump not reached" in text
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = main(["simulate", str(folder), "--phases", "dump", "--wall-limit", "0.0005", "--json"])
+    d = json.loads(buf.getvalue())
+    assert rc == 1 and d["verdict"] == "UNFINISHED" and d["tracking_mm"]["boom"]["max"] is None
 
 
 def test_log_reads_back_and_compares(model, simulated, tmp_path):

@@ -116,35 +116,67 @@ def _simulate(args: argparse.Namespace) -> int:
     if args.json:
         print(dumps(d, indent=2))
         return 1 if sim.failed else 0
-    print(f"{model.name}: forward simulation of {args.result_dir} ({result.mode}, {d['duration_s']:.2f} s) through")
-    print("  the dynamic circuit (oil compressibility, valve orifices, LS pumps) and the closed-chain rigid bodies")
-    print(f"  tracking error (tolerance {args.tolerance:.0f} mm, {d['tolerance']['swing_deg']:.1f} deg):")
-    for name, e in d["tracking_mm"].items():
-        print(f"    {name:<7} max {e['max']:7.1f} mm   RMS {e['rms']:6.1f} mm")
-    print(f"    swing   max {d['swing_deg']['max']:7.2f} deg  RMS {d['swing_deg']['rms']:6.2f} deg")
-    print(
-        "  worst per phase: "
-        + "; ".join(
-            f"{ph} {max(e['stroke_max_mm'].values()):.0f} mm, {e['swing_max_deg']:.1f} deg"
-            for ph, e in d["per_phase"].items()
-        )
-    )
-    print("  peak pressures:")
-    for name, e in d["peak_pressure_MPa"].items():
-        flag = "  OPENED" if e["peak"] > e["setting"] else ""
-        print(f"    {name:<32} {e['peak']:6.2f} MPa (setting {e['setting']:.2f}){flag}")
-    print(
-        f"  pump hydraulic energy {d['pump_energy_kJ']:,.0f} kJ (the plan's steady-state circuit: "
-        f"{d['planned_pump_energy_kJ']:,.0f} kJ); through the reliefs {d['relief_energy_kJ']:,.1f} kJ"
-    )
-    print(f"  wall time {d['wall_time_s']:.1f} s, {d['rhs_evaluations']} right-hand sides")
+    for line in _simulation_lines(d, model.name, args.result_dir, result.mode, args.tolerance):
+        print(line)
     if args.log is not None and len(sim.t) > 1:
         print(f"  wrote {args.log}")
+    if sim.verdict == "UNFINISHED":
+        print("UNFINISHED (not a pass): " + "; ".join(sim.reasons))
+        return 1
     if sim.failed:
         print("FAILED-to-track: " + "; ".join(sim.reasons))
         return 1
     print("tracked: the circuit follows the plan within the tolerance and no relief opened")
     return 0
+
+
+def _num(x, fmt: str, unit: str = "") -> str:
+    """``x`` formatted, or "not reached" for a figure the run did not reach (None / NaN)."""
+    import math
+
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "not reached"
+    return f"{x:{fmt}}{unit}"
+
+
+def _simulation_lines(d: dict, name: str, folder, mode: str, tol_mm: float) -> list[str]:
+    """The text summary of ``SimulationResult.to_dict`` (figures not reached say so)."""
+    import math
+
+    def ok(x) -> bool:
+        return x is not None and math.isfinite(x)
+
+    span = f"{d['planned_duration_s']:.2f} s"
+    if not d["finished"]:
+        span = f"{_num(d['duration_s'], '.2f', ' s')} of {span} simulated"
+    out = [
+        f"{name}: forward simulation of {folder} ({mode}, {span}) through",
+        "  the dynamic circuit (oil compressibility, valve orifices, LS pumps) and the closed-chain rigid bodies",
+        f"  tracking error (tolerance {tol_mm:.0f} mm, {d['tolerance']['swing_deg']:.1f} deg)"
+        + (":" if d["finished"] else ", over the samples reached:"),
+    ]
+    for joint, e in d["tracking_mm"].items():
+        out.append(f"    {joint:<7} max {_num(e['max'], '7.1f', ' mm')}   RMS {_num(e['rms'], '6.1f', ' mm')}")
+    sw = d["swing_deg"]
+    out.append(f"    swing   max {_num(sw['max'], '7.2f', ' deg')}  RMS {_num(sw['rms'], '6.2f', ' deg')}")
+    worst = [
+        f"{ph} {max(e['stroke_max_mm'].values()):.1f} mm, {e['swing_max_deg']:.1f} deg"
+        for ph, e in d["per_phase"].items()
+    ]
+    worst += [f"{ph} not reached" for ph in d.get("phases_not_reached", [])]
+    out.append("  worst per phase: " + "; ".join(worst))
+    out.append("  peak pressures:")
+    for relief, e in d["peak_pressure_MPa"].items():
+        flag = "  OPENED" if ok(e["peak"]) and e["peak"] > e["setting"] else ""
+        out.append(f"    {relief:<32} {_num(e['peak'], '6.2f', ' MPa')} (setting {e['setting']:.2f}){flag}")
+    part = "" if d["finished"] else " over the samples reached"
+    relief = _num(d["relief_energy_kJ"], ",.1f", " kJ")
+    out.append(
+        f"  pump hydraulic energy {_num(d['pump_energy_kJ'], ',.0f', ' kJ')}{part} (the plan's steady-state "
+        f"circuit: {d['planned_pump_energy_kJ']:,.0f} kJ); through the reliefs {relief}"
+    )
+    out.append(f"  wall time {d['wall_time_s']:.1f} s, {d['rhs_evaluations']} right-hand sides")
+    return out
 
 
 #: what plan --reserve auto leaves in --out besides the plan's own files
