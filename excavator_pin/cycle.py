@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from .constraints import ExcavatorPhaseClient, Limits
+from .cycleholds import failed_at_once, least_payload, unheld_dig_end
 from .energy import cycle_energy
 from .energyobjective import solve_min_energy, solve_min_energy_capped
 from .errors import ExcavatorPinError
@@ -392,6 +393,7 @@ def plan_cycle(
     payload = 0.0
     if initial is not None and len(initial) != len(script.phases):
         raise ExcavatorPinError(f"initial: expected {len(script.phases)} phases, got {len(initial)}")
+    held = unheld_dig_end(model, script)
     for k, spec in enumerate(script.phases):
         client = phase_client(
             model, spec.name, script, spec.start, spec.end, payload=payload, soil_model=soil_model, limits=spec.limits
@@ -409,6 +411,11 @@ def plan_cycle(
         }
         x0, tf0 = (None, spec.tf) if initial is None else _warm_start(initial[k], script.options, spec.name)
         try:
+            if spec.name == "dig" and held is not None:  # its end pose cannot be held with the load: at once
+                r = failed_at_once(client, bc, spec, script, objective or mode, held)
+                results.append(r)
+                payload = least_payload(model, script)
+                continue
             if objective == "min-energy" and mode == "min-torque":
                 r = solve_min_energy(client, bc, spec.tf, options=script.options, guess=guess, x0=x0, **labels)
             elif objective == "min-energy":
