@@ -37,6 +37,7 @@ __all__ = [
     "StagedFolder",
     "atomic_path",
     "json_safe",
+    "remove_stale_partials",
     "signals_blocked",
     "staged_folder",
     "write_json",
@@ -45,6 +46,10 @@ __all__ = [
 
 #: the marker file of an output folder written by excavator-pin (what wrote it)
 MARKER = ".excavator-pin"
+#: in a staging folder while it is built: the id of the process building it (removed before the commit)
+PID_FILE = ".excavator-pin.partial-pid"
+#: a staging folder without a :data:`PID_FILE` (an older version's) counts as stale after this long (s)
+STALE_AGE = 24 * 3600.0
 
 
 class OutputError(ExcavatorPinError):
@@ -168,6 +173,64 @@ def check_replaceable(folder: Path, known: Iterable[str] = ()) -> None:
         )
 
 
+def _alive(pid: int) -> bool:
+    """Whether a process ``pid`` exists (True when that cannot be told: such a folder is kept)."""
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OSError):  # another user's process, or no way to ask
+        return True
+    return True
+
+
+def remove_stale_partials(out: str | Path, *, now: float | None = None) -> list[Path]:
+    """Delete the staging folders ``.OUT.partial-*`` beside ``out`` that a killed run left behind.
+
+    Only folders of this class's own making (the name :class:`StagedFolder` gives them, a real folder, not a
+    link) and in nobody's use: the process id recorded in their :data:`PID_FILE` no longer exists, or, without
+    that file (an older version's), nothing in them changed for :data:`STALE_AGE`. A folder this cannot
+    decide about is kept. Returns the folders removed.
+    """
+    import time
+
+    out = Path(out).absolute()
+    now = time.time() if now is None else now
+    removed = []
+    for p in out.parent.glob(f".{glob_escape(out.name)}.partial-*"):
+        if p.is_symlink() or not p.is_dir() or len(p.name) != len(f".{out.name}.partial-") + 8:
+            continue  # mkdtemp's suffix is 8 characters
+        try:
+            pid_text = (p / PID_FILE).read_text().strip()
+        except FileNotFoundError:
+            pid_text = None
+        except OSError:
+            continue
+        if pid_text is not None:
+            if not pid_text.isdigit() or _alive(int(pid_text)):
+                continue
+        else:
+            try:
+                newest = max([p.stat().st_mtime, *(e.stat().st_mtime for e in p.iterdir())])
+            except OSError:
+                continue
+            if now - newest < STALE_AGE:
+                continue
+        shutil.rmtree(p, ignore_errors=True)
+        if not p.exists():
+            removed.append(p)
+    return removed
+
+
+def glob_escape(name: str) -> str:
+    """``name`` with the glob characters ``*?[`` escaped (for :meth:`Path.glob`)."""
+    import glob
+
+    return glob.escape(name)
+
+
 class StagedFolder:
     """An output folder built in a temporary sibling, swapped into place by :meth:`commit`.
 
@@ -178,8 +241,10 @@ class StagedFolder:
         marker: text of the marker file (e.g. the command that wrote it).
 
     Attributes:
-        out: the final folder; path: the staging folder to write into;
-        committed: where it went once committed (None before).
+        out: the final folder; path: the staging folder to write into (it holds :data:`PID_FILE`, this
+            process's id, until the commit); committed: where it went once committed (None before);
+        removed_stale: staging folders of ``out`` a killed run had left, removed on creation
+            (:func:`remove_stale_partials`).
 
     Raises:
         OutputError: ``out`` is a file, holds foreign files, or its parent is
@@ -195,8 +260,10 @@ class StagedFolder:
         parent = self.out.absolute().parent
         try:
             parent.mkdir(parents=True, exist_ok=True)
+            self.removed_stale = remove_stale_partials(self.out)
             self.path = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.partial-", dir=parent))
             os.chmod(self.path, 0o777 & ~_umask())  # mkdtemp makes 0700
+            (self.path / PID_FILE).write_text(f"{os.getpid()}\n")
         except OSError as exc:
             raise OutputError(f"--out {self.out}: cannot create a folder in {parent} ({exc.strerror or exc})") from None
 
@@ -205,6 +272,8 @@ class StagedFolder:
         target = Path(target) if target is not None else self.out
         check_replaceable(target, self.known)  # again: it may have changed during the work
         (self.path / MARKER).write_text((self.marker or "excavator-pin output") + "\n")
+        with contextlib.suppress(FileNotFoundError):
+            (self.path / PID_FILE).unlink()  # the committed folder is nobody's work in progress
         stage = self.path
         with signals_blocked():
             if target.exists():

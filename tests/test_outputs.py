@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -101,3 +103,49 @@ def test_commit_elsewhere(tmp_path):
         got = st.commit(tmp_path / "res-failed")
     assert got == tmp_path / "res-failed" and st.committed == got
     assert not (tmp_path / "res").exists() and (got / "a.txt").is_file()
+
+
+def test_stale_partials_of_a_killed_run_are_removed(tmp_path):
+    """A SIGKILLed run's staging folder (its recorded process gone) is removed by the next StagedFolder of the
+    same output; one of a live process, one of another output, a foreign look-alike and a recent one without
+    a process id are kept. The committed folder carries no process-id file."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "k1"
+    code = (
+        "import sys, time; from excavator_pin.outputs import StagedFolder; "
+        f"s = StagedFolder({str(out)!r}); (s.path / 'result.json').write_text('{{}}'); "
+        "print(s.path, flush=True); time.sleep(60)"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    killed = Path(proc.stdout.readline().strip())
+    assert killed.is_dir() and (killed / outputs.PID_FILE).read_text().strip() == str(proc.pid)
+    # while it runs, its folder is in use: kept
+    with StagedFolder(out) as st:
+        assert killed.is_dir() and st.removed_stale == []
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    proc.stdout.close()
+    live = Path(tempfile.mkdtemp(prefix=".k1.partial-", dir=tmp_path))
+    (live / outputs.PID_FILE).write_text(f"{os.getpid()}\n")
+    other = Path(tempfile.mkdtemp(prefix=".k10.partial-", dir=tmp_path))  # another output's
+    (other / outputs.PID_FILE).write_text("999999999\n")
+    lookalike = tmp_path / ".k1.partial-notours-at-all"
+    lookalike.mkdir()
+    recent = Path(tempfile.mkdtemp(prefix=".k1.partial-", dir=tmp_path))  # an older version's, no pid file
+    old = Path(tempfile.mkdtemp(prefix=".k1.partial-", dir=tmp_path))
+    (old / "result.json").write_text("{}")
+    day_ago = time.time() - 2 * outputs.STALE_AGE
+    os.utime(old / "result.json", (day_ago, day_ago))
+    os.utime(old, (day_ago, day_ago))
+    with StagedFolder(out) as st:
+        (st.path / "result.json").write_text("{}")
+        assert sorted(st.removed_stale) == sorted([killed, old])
+        st.commit()
+    assert not killed.exists() and not old.exists()
+    assert live.is_dir() and other.is_dir() and lookalike.is_dir() and recent.is_dir()
+    assert not (out / outputs.PID_FILE).exists() and (out / outputs.MARKER).is_file()
