@@ -52,8 +52,11 @@ ROLE_KEYS: dict[str, tuple[str, ...] | None] = {
     "swing": MACHINE_KEYS["swing"],
     "cylinder": MACHINE_KEYS["cylinder"],
     "bucket": MACHINE_KEYS["bucket"],
+    "circuit": MACHINE_KEYS["circuit"],
 }
+#: the machine tables of the role map (or its ``machine`` fragment): required, then optional ones
 MACHINE_TABLES = ("hydraulics", "swing", "cylinder", "bucket")
+OPTIONAL_TABLES = ("circuit",)
 FILES = ("excavator.urdf", "loops.toml", "machine.toml", "README.md", "import.json")
 
 
@@ -66,7 +69,8 @@ class Roles:
         tip: the [tip] table; loops: the [[loop]] tables; lock: user joints frozen at their file value.
         ground_z: height of the ground plane in the user's world (m); tolerance: of the convention checks (m, rad).
         reference: user joint -> value near an assembled pose (URDF); operating_mass: kg or None (= total).
-        machine: the machine tables (hydraulics, swing, cylinder, bucket), from the file or its fragment.
+        machine: the machine tables (hydraulics, swing, cylinder, bucket; circuit if given), each as
+            (the file holding it, the table), from the role map or its fragment.
     """
 
     path: Path
@@ -158,11 +162,11 @@ def _read_roles(path: Path) -> Roles:
     for k, v in ref.items():
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             raise ImporterError(f"{path}: [reference] key {k!r}: expected a number (m or rad), got {v!r}")
-    machine = {t: doc[t] for t in MACHINE_TABLES if t in doc}
+    machine = {t: doc[t] for t in (*MACHINE_TABLES, *OPTIONAL_TABLES) if t in doc}
     if "machine" in imp.table:
         frag_path = (path.parent / imp.string("machine")).resolve()
         frag = _toml(frag_path)
-        _check_keys(frag_path, frag, MACHINE_TABLES)
+        _check_keys(frag_path, frag, (*MACHINE_TABLES, *OPTIONAL_TABLES))
         both = sorted(set(frag) & set(machine))
         if both:
             raise ImporterError(f"{path}: tables {both} are given both here and in {frag_path}: give them once")
@@ -178,12 +182,70 @@ def _read_roles(path: Path) -> Roles:
         tip=tip,
         loops=loops,
         lock=tuple(lock),
-        ground_z=imp.number("ground_z", 0.0, positive=False),
+        ground_z=_ground_z(path, imp),
         tolerance=imp.number("tolerance", 1e-6),
         reference={k: float(v) for k, v in ref.items()},
         operating_mass=None if om is None else imp.number("operating_mass"),
         machine=machine,
     )
+
+
+#: largest |ground_z| (m) of the role map: the ground plane's height in the user's world, near the machine
+GROUND_Z_MAX = 50.0
+#: lowest height (m) of the undercarriage's centre of mass above the ground plane (tracks are taller)
+UNDERCARRIAGE_COM_MIN = 0.05
+#: highest height of the undercarriage's centre of mass above the ground, as a fraction of the boom pivot's
+UNDERCARRIAGE_COM_RATIO = 0.5
+
+
+def _circuit_warnings(roles: Roles) -> list[str]:
+    """``[hydraulics] model = "circuit"`` with no ``[circuit]`` table: the circuit is not calibrated."""
+    p, h = roles.machine["hydraulics"]
+    if h.get("model") == "circuit" and "circuit" not in roles.machine:
+        return [
+            f'{p}: [hydraulics] model = "circuit" with no [circuit] table: the circuit takes the design-rule '
+            "defaults of excavator_pin.circuitspec (engine speeds, pump displacement, spool flows, regeneration), "
+            "not calibrated to this machine; give its [circuit] table (docs/import-format.md)"
+        ]
+    return []
+
+
+def _ground_z(path: Path, imp: _Fields) -> float:
+    """``[import] ground_z`` (m): finite and within +-GROUND_Z_MAX m, with the unit a slip looks like."""
+    v = imp.number("ground_z", 0.0, positive=False)
+    if abs(v) > GROUND_Z_MAX:
+        hint = f"; it looks like mm ({v:g} mm = {v / 1e3:g} m)" if abs(v) / 1e3 <= GROUND_Z_MAX else ""
+        raise ImporterError(
+            f"{path}: [import] field 'ground_z': {v:g} m is not the height of a ground plane near the machine "
+            f"(expected the height of the tracks' bottom in your file's world, in m, within +-{GROUND_Z_MAX:g} m)"
+            f"{hint}"
+        )
+    return v
+
+
+def _ground_check(roles: Roles, model) -> list[str]:
+    """Where ``[import] ground_z`` put the ground: under the undercarriage's centre of mass, below the boom
+    pivot. Returns the problems found (empty: plausible), each naming the role map and its key."""
+    import pinocchio as pin
+
+    pm, pd = model.pin_model, model.pin_data
+    pin.forwardKinematics(pm, pd, pin.neutral(pm))
+    com_z = float(pm.inertias[0].lever[2])  # the root body (undercarriage) in our root frame, z up from the ground
+    boom_z = float(pd.oMi[pm.getJointId(model.joint_name("boom_pivot"))].translation[2])
+    where = f"{roles.path}: [import] ground_z = {roles.ground_z:g} m"
+    if com_z < UNDERCARRIAGE_COM_MIN:
+        return [
+            f"{where} puts the ground too high: the undercarriage's centre of mass would be {com_z:.3f} m above "
+            f"it (expected more than {UNDERCARRIAGE_COM_MIN:g} m: the tracks stand on the ground); give the height "
+            "of the tracks' bottom in your file's world (m)"
+        ]
+    if com_z > UNDERCARRIAGE_COM_RATIO * boom_z:
+        return [
+            f"{where} puts the ground too low: the undercarriage's centre of mass would be {com_z:.3f} m above it, "
+            f"more than {UNDERCARRIAGE_COM_RATIO:g} x the boom pivot's height ({boom_z:.3f} m; built machines of "
+            "3 to 50 t: 0.26 .. 0.29 x); give the height of the tracks' bottom in your file's world (m)"
+        ]
+    return []
 
 
 def _check_machine(path: Path, machine: dict[str, tuple[Path, Any]]) -> None:
@@ -360,6 +422,13 @@ def _machine_text(roles: Roles, conv: Converted, names: dict[str, str]) -> str:
     out.append("\n[bucket]\n")
     for k, v in m["bucket"].items():
         out.append(f"{k} = {json.dumps(v) if isinstance(v, list) else _num(v)}\n")
+    if "circuit" in m:
+        from .modelfiles import _toml_value
+
+        out.append(
+            f"\n# Hydraulic circuit (excavator_pin.circuitspec), from {roles.machine['circuit'][0].name}\n[circuit]\n"
+        )
+        out += [f"{k} = {_toml_value(v)}\n" for k, v in m["circuit"].items()]
     if any(names[r] != r for r in TOPOLOGY):
         out.append("\n# Your joint names (excavator.urdf keeps them); docs/model-format.md, [roles].\n[roles]\n")
         out += [f"{r} = {json.dumps(names[r])}\n" for r in TOPOLOGY]
@@ -389,14 +458,17 @@ def import_model(
         roles: the role map (``roles.toml``) or a :class:`Roles`.
         out: the model folder to write (replaced as a whole).
         force: replace ``out`` if it already holds a model (a folder holding files excavator-pin did not
-            write is never replaced).
+            write is never replaced), and write a model whose ground plane is implausible (``[import]
+            ground_z``: the undercarriage's centre of mass less than 0.05 m above it or more than half the
+            boom pivot's height), with a warning.
 
     Returns:
         The :class:`ImportReport` (the coordinate map, the file's pose, notes and warnings).
 
     Raises:
-        ImporterError: a bad role map or source, a convention the source cannot be converted to, or a
-            result that does not load or does not reproduce the file's pose (each naming file and element).
+        ImporterError: a bad role map or source, a convention the source cannot be converted to, a
+            result that does not load or does not reproduce the file's pose, or (without ``force``) an
+            implausible ground plane (each naming file and element).
     """
     source, out = Path(source), Path(out)
     roles = roles if isinstance(roles, Roles) else read_roles(roles)
@@ -429,7 +501,7 @@ def import_model(
         lengths=conv.lengths,
         files=list(FILES),
         notes=tree.notes + conv.notes + name_notes,
-        warnings=tree.warnings + conv.warnings,
+        warnings=tree.warnings + conv.warnings + _circuit_warnings(roles),
     )
     meta = report.to_dict() | {"source_sha256": hashlib.sha256(source.read_bytes()).hexdigest()}
     texts = {
@@ -445,10 +517,24 @@ def import_model(
         try:
             model = load_model(st.path)
         except ExcavatorPinError as exc:
+            msg = str(exc)
+            staged = f"{st.path / 'machine.toml'}: "
+            if "circuit" in roles.machine and msg.startswith(staged + "[circuit]"):
+                raise ImporterError(f"{roles.machine['circuit'][0]}: {msg[len(staged) :]}") from None
+            if msg.startswith(staged + "[hydraulics] field 'model'"):
+                raise ImporterError(f"{roles.machine['hydraulics'][0]}: {msg[len(staged) :]}") from None
             raise ImporterError(
-                f"{source}: the imported model does not load: {str(exc).replace(str(st.path), str(out))}"
+                f"{source}: the imported model does not load: {msg.replace(str(st.path), str(out))}"
             ) from None
         _self_check(source, model, conv)
+        ground = _ground_check(roles, model)
+        if ground and not force:
+            raise ImporterError(f"{ground[0]} (force=True / --force writes the model anyway)")
+        if ground:
+            report.warnings += ground
+            (st.path / "README.md").write_text(_readme(report))
+            meta["warnings"] = report.warnings
+            (st.path / "import.json").write_text(json.dumps(meta, indent=2) + "\n")
         st.commit()
     return report
 

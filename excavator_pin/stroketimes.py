@@ -42,7 +42,15 @@ from .errors import ExcavatorPinError
 from .kinematics import angles_to_strokes, bucket_pose, strokes_to_angles
 from .specs import ExcavatorModel
 
-__all__ = ["R300LC9S_BAND", "STROKE_TESTS", "StrokeTime", "performance_postures", "stroke_times"]
+__all__ = [
+    "R300LC9S_BAND",
+    "STROKE_TESTS",
+    "BandChoice",
+    "StrokeTime",
+    "factory_band",
+    "performance_postures",
+    "stroke_times",
+]
 
 #: The tests, in order: name -> (actuator index, direction).
 STROKE_TESTS = {
@@ -68,6 +76,54 @@ R300LC9S_BAND = {
     "bucket_dump": (2.4, 0.3, 2.8),
     "swing_3rev": (16.8, 1.5, 21.0),
 }
+
+
+#: The operating-mass class (kg) the R300LC-9S band is shown for.
+BAND_CLASS = (25e3, 35e3)
+
+
+@dataclass(frozen=True)
+class BandChoice:
+    """Which factory band a model's stroke times are shown against, and whether they are judged by it.
+
+    Attributes:
+        band: test -> (standard s, tolerance s, maximum s) (:data:`R300LC9S_BAND`), or None: no band shown.
+        judged: the times get an inside / OUTSIDE verdict (the model's circuit is calibrated: its
+            machine.toml ``[circuit]`` gives the speeds' figures); False: the band is shown for reference only.
+        note: one line saying why the band is not shown or not judged ("" when judged).
+    """
+
+    band: dict[str, tuple[float, float, float]] | None
+    judged: bool
+    note: str
+
+
+def factory_band(model: ExcavatorModel, mode: str = "power") -> BandChoice:
+    """The band of :data:`R300LC9S_BAND` for a model's stroke times, chosen by the model's data, not its name.
+
+    Shown for a machine of the band's class (operating mass in :data:`BAND_CLASS`) in power mode (the only
+    mode it is published for); judged (inside / OUTSIDE) only when the model's circuit is calibrated, i.e.
+    its ``machine.toml`` ``[circuit]`` gives one of the figures the times follow from (``engine_speed``,
+    ``pump_displacement``, ``spool_flow``): a machine on the design-rule default circuit is not the
+    R300LC-9S, and its times are not a verdict on it.
+    """
+    if mode != "power":
+        return BandChoice(
+            None, False, f"no published band for this mode ({mode}): the R300LC-9S band is P (power) mode's"
+        )
+    lo, hi = BAND_CLASS
+    if not lo <= model.operating_mass <= hi:
+        return BandChoice(None, False, "")
+    spec = circuit_spec(model)
+    speed_keys = [k for k in spec.sources if k in ("engine_speed", "pump_displacement") or k.startswith("spool_flow.")]
+    if not any(spec.sources[k].startswith("[machine.toml]") for k in speed_keys):
+        return BandChoice(
+            R300LC9S_BAND,
+            False,
+            f"not judged: {model.name} has no [circuit] calibration (its circuit takes the design-rule defaults); "
+            "the band is the R300LC-9S's, shown for reference",
+        )
+    return BandChoice(R300LC9S_BAND, True, "")
 
 
 @dataclass(frozen=True)

@@ -438,3 +438,57 @@ def test_a_joint_and_its_body_may_share_a_name(tmp_path):
     imp = ep.load_model(tmp_path / "out")
     assert imp.joint_name("bucket_pivot") == "bucket_pivot" and imp.joint_name("arm_pivot") == "stick_hinge"
     assert any("'bucket' (bucket_pivot) is written as 'bucket_pivot'" in n for n in report.notes)
+
+
+def test_ground_height_is_range_checked_and_plausible(tmp_path):
+    """[import] ground_z: a mm slip is refused with the unit; a ground at the carrier's height (the
+    undercarriage's centre of mass on it) or far below is refused naming the role map, unless forced."""
+    text = ROLES.read_text()
+    for k, (g, pattern) in enumerate(
+        [
+            ("565", r"\[import\] field 'ground_z': 565 m .* looks like mm \(565 mm = 0.565 m\)"),
+            ("0.565", r"\[import\] ground_z = 0.565 m puts the ground too high: .* 0.000 m above it"),
+            ("-1.5", r"\[import\] ground_z = -1.5 m puts the ground too low: .* 2.065 m above it"),
+        ]
+    ):
+        path = tmp_path / f"r{k}.toml"
+        path.write_text(text.replace("ground_z = 0.0", f"ground_z = {g}"))
+        with pytest.raises(ImporterError, match=pattern) as exc:
+            import_model(MJCF, path, tmp_path / f"out{k}")
+        assert str(path) in str(exc.value) and "\n" not in str(exc.value)
+        assert not (tmp_path / f"out{k}").exists()
+    # forced: written, with the warning in the report and the README
+    report = import_model(MJCF, tmp_path / "r2.toml", tmp_path / "forced", force=True)
+    assert any("puts the ground too low" in w for w in report.warnings)
+    assert "puts the ground too low" in (tmp_path / "forced" / "README.md").read_text()
+    # the shipped 30 t's undercarriage centre of mass is 0.565 m above the ground, under the boom pivot at 2.05 m
+    model = ep.load_model(tmp_path / "forced")
+    assert model.pin_model.inertias[0].lever[2] == pytest.approx(0.565 + 1.5)
+
+
+def test_circuit_table_is_imported_and_checked(tmp_path, imported, model):
+    """[circuit] in the role map (or its fragment) becomes machine.toml's; without it, model = "circuit" warns
+    that the circuit is the uncalibrated design-rule default; a bad value names the role map's table and key."""
+    from excavator_pin.circuitspec import circuit_spec
+
+    report, imp = imported
+    assert not any("[circuit]" in w for w in report.warnings)
+    a, b = circuit_spec(imp), circuit_spec(model)
+    assert a.engine_speed == b.engine_speed and a.spool_flow == b.spool_flow and a.regeneration == b.regeneration
+    assert a.pump_displacement == b.pump_displacement
+    text = ROLES.read_text()
+    bare = text[: text.index("\n[circuit]\n")] + "\n"
+    (tmp_path / "bare.toml").write_text(bare)
+    r = import_model(MJCF, tmp_path / "bare.toml", tmp_path / "bare")
+    (w,) = [w for w in r.warnings if "[circuit]" in w]
+    assert str(tmp_path / "bare.toml") in w and "design-rule defaults" in w and "not calibrated" in w
+    assert circuit_spec(ep.load_model(tmp_path / "bare")).sources["engine_speed"].startswith("[rule]")
+    bad = text.replace("power = 219.91", "power = 2100")
+    (tmp_path / "bad.toml").write_text(bad)
+    with pytest.raises(ImporterError) as exc:
+        import_model(MJCF, tmp_path / "bad.toml", tmp_path / "bad")
+    msg = str(exc.value)
+    assert msg.startswith(f"{tmp_path / 'bad.toml'}: [circuit] field 'engine_speed'.power") and ".import-" not in msg
+    (tmp_path / "typo.toml").write_text(text.replace("[circuit]\n", "[circuit]\nengine_sped = 1\n"))
+    with pytest.raises(ImporterError, match=r"\[circuit\]: unknown keys \['engine_sped'\]"):
+        import_model(MJCF, tmp_path / "typo.toml", tmp_path / "typo")

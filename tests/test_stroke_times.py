@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -121,3 +122,25 @@ def test_a_model_with_default_circuit_parameters_runs_the_test():
     assert r["bucket_dump"].peak_rate == pytest.approx(
         min(s.spool_flow["bucket_dump"], s.pump_flow_max("power")) / m.cylinders[2].rod_area, rel=5e-3
     )
+
+
+def test_band_is_judged_only_for_a_calibrated_circuit(model, model_copy):
+    """The band is chosen by the model's data: a 30 t class machine in power mode is shown the R300LC-9S
+    band, judged only when its [circuit] calibrates the speeds (the shipped model); without [circuit] it
+    is shown for reference, not judged; other modes and classes get no band."""
+    from excavator_pin.model import default_model_path
+    from excavator_pin.stroketimes import factory_band
+
+    b = factory_band(model)
+    assert b.band is R300LC9S_BAND and b.judged and b.note == ""
+    assert factory_band(model, "economy").band is None
+    assert factory_band(load_model(default_model_path().parent / "excavator_20t")).band is None
+    path = model_copy / "machine.toml"
+    text = path.read_text()
+    bare = re.sub(r"^\[circuit\]\n(?:[^\[\n].*\n|\n)*", "", text, flags=re.M)
+    assert "\n[circuit]\n" not in bare and "\n[swing]\n" in bare
+    path.write_text(bare)
+    b = factory_band(load_model(model_copy))
+    assert b.band is R300LC9S_BAND and not b.judged and "no [circuit] calibration" in b.note
+    path.write_text(bare + '\n[circuit]\nsharing = "priority"\n')
+    assert not factory_band(load_model(model_copy)).judged  # no figure the speeds follow from

@@ -324,7 +324,18 @@ def roles_text(model: ep.ExcavatorModel) -> str:
     lines += ["", "[bucket]"]
     for k, v in b.items():
         lines.append(f"{k} = {v!r}")
+    if "circuit" in m:  # the circuit's calibration (docs/circuit.md), as machine.toml has it
+        lines += ["", "[circuit]"] + [f"{k} = {_inline(v)}" for k, v in m["circuit"].items()]
     return "\n".join(lines) + "\n"
+
+
+def _inline(v) -> str:
+    """A TOML value: numbers, strings, lists and inline tables."""
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_inline(x)}" for k, x in v.items()) + " }"
+    if isinstance(v, list):
+        return "[" + ", ".join(_inline(x) for x in v) + "]"
+    return repr(v).replace("'", '"')
 
 
 def main() -> None:
