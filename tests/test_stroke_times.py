@@ -144,3 +144,16 @@ def test_band_is_judged_only_for_a_calibrated_circuit(model, model_copy):
     assert b.band is R300LC9S_BAND and not b.judged and "no [circuit] calibration" in b.note
     path.write_text(bare + '\n[circuit]\nsharing = "priority"\n')
     assert not factory_band(load_model(model_copy)).judged  # no figure the speeds follow from
+
+
+def test_cli_uncalibrated_model_is_not_judged(model_copy, capsys):
+    """stroke-times on a 30 t class model without [circuit]: the band for reference, no inside/OUTSIDE."""
+    path = model_copy / "machine.toml"
+    path.write_text(re.sub(r"^\[circuit\]\n(?:[^\[\n].*\n|\n)*", "", path.read_text(), flags=re.M))
+    assert main(["stroke-times", "--model", str(model_copy)]) == 0
+    text = capsys.readouterr().out
+    assert "OUTSIDE" not in text and " inside " not in text and "(reference)" in text
+    assert "no [circuit] calibration" in text
+    assert main(["stroke-times", "--model", str(model_copy), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["band"]["inside"] is None and "not judged" in out["band"]["note"]

@@ -12,7 +12,7 @@ def _stroke_times(args: argparse.Namespace) -> int:
     from ..errors import ExcavatorPinError
     from ..model import load_model
     from ..outputs import dumps
-    from ..stroketimes import R300LC9S_BAND, stroke_times
+    from ..stroketimes import R300LC9S_BAND, factory_band, stroke_times
 
     if args.table1 and args.mode != "power":
         raise ExcavatorPinError(
@@ -21,8 +21,9 @@ def _stroke_times(args: argparse.Namespace) -> int:
         )
     model = load_model(args.model)
     results = stroke_times(model, args.mode, table1=args.table1)
-    # the published band is a 30 t class machine's, in P (power) mode only
-    band = 25e3 <= model.operating_mass <= 35e3 and args.mode == "power"
+    # the published band is a 30 t class machine's, in P (power) mode only, judged for a calibrated circuit
+    choice = factory_band(model, args.mode)
+    band = choice.band is not None
     verdict = {
         name: abs(r.time - R300LC9S_BAND[name][0]) <= R300LC9S_BAND[name][1] + 1e-12 for name, r in results.items()
     }
@@ -34,7 +35,11 @@ def _stroke_times(args: argparse.Namespace) -> int:
             mode=args.mode,
             hydraulics="table1" if args.table1 else "circuit",
             limited_by={name: r.limit for name, r in results.items()},
-            band={"name": "R300LC-9S P mode", "inside": verdict} if band else None,
+            band=(
+                {"name": "R300LC-9S P mode", "inside": verdict if choice.judged else None, "note": choice.note}
+                if band
+                else None
+            ),
         )
         print(dumps(d, indent=2))
         return 0
@@ -45,13 +50,13 @@ def _stroke_times(args: argparse.Namespace) -> int:
     print(f"  {'test':<12} {'time (s)':>8}   " + (f"{'R300LC-9S band (P mode)':<24} " if band else "") + "limited by")
     for name, r in results.items():
         c, tol, _ = R300LC9S_BAND[name]
-        inside = "inside" if verdict[name] else "OUTSIDE"
+        inside = ("inside" if verdict[name] else "OUTSIDE") if choice.judged else "(reference)"
         shown = f"{c:4.1f} +- {tol:.1f} s {inside:<10} " if band else ""
         print(f"  {name:<12} {r.time:8.2f}   {shown}{r.limit}")
     if band:
         print("  band: Hyundai R300LC-9S operational performance test, P mode (models/excavator_30t/README.md)")
-    elif args.mode != "power":
-        print(f"  no published band for this mode ({args.mode}): the R300LC-9S band is P (power) mode's")
+    if choice.note:
+        print(f"  {choice.note}")
     return 0
 
 
