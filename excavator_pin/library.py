@@ -41,6 +41,7 @@ from .librarycheck import check_generated, retimed
 from .libraryfit import GroupFit, group_file
 from .libraryindex import read_hessians
 from .librarypolish import polish_cycle, polish_starts
+from .libraryranges import outside_fit, successful_values
 from .libraryspec import NUMERIC_KEYS, UNITS, Task, base_parameters, base_poses
 from .librarytask import TaskScripts
 from .model import load_model
@@ -173,7 +174,7 @@ class MotionLibrary:
             v = params.get(k)
             if v is None:
                 if len(grid[k]) != 1:
-                    raise LibraryError(f"{k}: give a value ({UNITS[k]}); the library spans {grid[k]}")
+                    raise LibraryError(f"{k}: give a value ({UNITS[k]}); {successful_values(self.fits, mode, k, grid)}")
                 v = grid[k][0]
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
                 raise LibraryError(f"{k} = {v!r}: expected a finite number ({UNITS[k]})")
@@ -312,7 +313,7 @@ class MotionLibrary:
             "generated": True,
             "polished": False,
             "query_time_s": gen_time,
-            "extrapolated": bool(extrapolate and not g.contains(p)),
+            "extrapolated": bool(extrapolate and outside_fit(task, g, p)),  # the grade and fixed values too
             "retimed": {ph.phase: ph.tf / tf for ph, (_, tf) in zip(result.phases, generated) if ph.tf != tf},
             "dense": bool(dense),
             "recheck_samples": {

@@ -39,7 +39,10 @@ converted to bucket poses x, z, angle, swing first; everything else — terrain,
 
 Each task's script is written out whole (:func:`task_script`) and checked by
 :func:`~excavator_pin.script.load_script` when it is planned, so a task the
-checks refuse (e.g. a truck on the machine) is a failed plan with that message.
+checks refuse is a failed plan with that message. Before anything is planned
+the grid is checked against the machine (:mod:`~excavator_pin.libraryranges`):
+lengths beyond its reach or digging depth (mm for m) and a truck that would
+stand on the machine are refused.
 
 Units: SI (m, rad, s).
 """
@@ -279,24 +282,6 @@ def base_parameters(model: ExcavatorModel, script: MotionScript) -> dict:
     }
 
 
-def _check_reach(grid: dict, model: ExcavatorModel, where: str) -> None:
-    """Refuse a ``dig_x`` / ``truck_distance`` beyond the machine's reach (e.g. mm given for m)."""
-    keys = [k for k in ("dig_x", "truck_distance") if k in grid]
-    if not keys:
-        return
-    from .kinematics import workspace
-
-    reach = workspace(model, grid=5).reach
-    for k in keys:
-        bad = max(grid[k])
-        if bad > reach:
-            hint = f"; {bad:g} looks like mm ({bad / 1000:g} m)" if 10 * reach < bad <= 1000 * reach else ""
-            raise LibrarySpecError(
-                f"{where}: [grid] {k} = {bad:g}: expected m, at most the machine's reach "
-                f"{reach:.2f} m ({model.name}){hint}"
-            )
-
-
 def resolve_grid(spec: LibrarySpec, model: ExcavatorModel, script: MotionScript) -> dict:
     """The full grid: the spec's lists, and the base script's value (one) for each parameter left out.
 
@@ -307,7 +292,9 @@ def resolve_grid(spec: LibrarySpec, model: ExcavatorModel, script: MotionScript)
     base = base_parameters(model, script)
     grid = dict(spec.grid)
     where = _where(spec.path)
-    _check_reach(grid, model, where)
+    from .libraryranges import check_grid  # (it imports this module)
+
+    check_grid(grid, model, script, where)  # reach, digging depth, a truck on the machine
     for k in GRID_KEYS:
         if k in grid:
             if base[k] is None and k != "dig_depth":  # a grade can be given to any dig
