@@ -94,6 +94,40 @@ _DEFAULT_TORQUE = {"power": 1.0, "heavy": 0.95, "economy": 0.85}
 #: The flow-sharing rules of ``sharing``; the default ranks of ``priority`` (the swing-priority valve).
 SHARING_RULES = ("proportional", "priority")
 DEFAULT_PRIORITY: tuple[tuple[str, ...], ...] = (("swing",),)
+_PRESSURE = ("Pa", (("bar", 1e5), ("MPa", 1e6), ("psi", 6894.757)))
+#: The SI unit of each numeric key (the part before a dot) and the units a value outside its range is often
+#: given in by mistake (name, factor to SI), for the error messages.
+_UNITS: dict[str, tuple[str, tuple[tuple[str, float], ...]]] = {
+    "engine_speed": ("rad/s", (("rpm", 2 * math.pi / 60),)),
+    "torque_fraction": ("", (("%", 0.01),)),
+    "pump_torque_limit": ("N m", (("kN m", 1e3),)),
+    "pump_displacement": ("m^3/rev", (("cm^3/rev", 1e-6), ("L/rev", 1e-3))),
+    "pump_volumetric_efficiency": ("", (("%", 0.01),)),
+    "pump_mechanical_efficiency": ("", (("%", 0.01),)),
+    "motor_volumetric_efficiency": ("", (("%", 0.01),)),
+    "ls_margin": _PRESSURE,
+    "port_relief": _PRESSURE,
+    "return_pressure": _PRESSURE,
+    "meter_out_loss": _PRESSURE,
+    "regen_cutoff": _PRESSURE,
+    "regen_loss": _PRESSURE,
+    "spool_flow": ("m^3/s", (("L/min", 1e-3 / 60), ("L/s", 1e-3))),
+    "regeneration": ("", (("%", 0.01),)),
+    "stribeck_velocity": ("m/s", (("mm/s", 1e-3),)),
+    "cushion_length": ("of the stroke", (("%", 0.01),)),
+    "bsfc": ("g/kWh", ()),
+}
+
+
+def _expected(key: str, v: Any, lo: float, hi: float) -> str:
+    """'expected a number in lo .. hi UNIT, got v' and, if v fits the range in another unit, that unit."""
+    unit, alternatives = _UNITS.get(key.split(".")[0].split("'")[0], ("(SI units)", ()))
+    text = f"expected a number in {lo:g} .. {hi:g}{' ' + unit if unit else ''}, got {v!r}"
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        for name, f in alternatives:
+            if lo <= v * f <= hi:
+                return f"{text}; {v:g} looks like {name}: give {v * f:.6g}{' ' + unit if unit else ''}"
+    return text
 
 
 @dataclass(frozen=True)
@@ -222,7 +256,7 @@ def _build(path, hyd: dict, raw: dict, model: ExcavatorModel) -> CircuitSpec:
             sources[key] = f"[rule] {rule}"
             return float(default)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
-            raise ModelError(f"{where} field {key!r}: expected a number in {lo:g} .. {hi:g} (SI units), got {v!r}")
+            raise ModelError(f"{where} field {key!r}: {_expected(key, v, lo, hi)}")
         sources[key] = "[machine.toml]"
         return float(v)
 
@@ -235,7 +269,7 @@ def _build(path, hyd: dict, raw: dict, model: ExcavatorModel) -> CircuitSpec:
         for m in MODES:
             v = t.get(m, default[m])
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not lo <= v <= hi:
-                raise ModelError(f"{where} field {key!r}.{m}: expected a number in {lo:g} .. {hi:g}, got {v!r}")
+                raise ModelError(f"{where} field {key!r}.{m}: {_expected(key, v, lo, hi)}")
             out[m] = float(v)
         sources[key] = "[machine.toml]" if t else "[rule] class values"
         return out
