@@ -14,6 +14,8 @@ from ._common import PLAN_FILES, Interrupted, _version, _warn
 QUERY_FILES = (*PLAN_FILES, "script.toml", "soil.json", "terrain.*")
 #: worker counts the build's cost estimate is printed for
 COST_WORKERS = (2, 16, 64, 256)
+#: the fewest successful plans timed in a run that a 10,000-plan cost projection is made from
+MIN_COST_PLANS = 3
 
 
 def _hms(s: float) -> str:
@@ -107,13 +109,25 @@ def _build(args: argparse.Namespace) -> int:
             f"  {rep.planned} plans in {rep.wall_s:.1f} s wall on {rep.workers} worker(s): "
             f"{rep.throughput:.3f} successful plans/s/worker; {how}"
         )
-        if timed:
+        if timed >= MIN_COST_PLANS:
             cost = ", ".join(f"{w} workers {_hms(rep.cost(10_000, w))}" for w in COST_WORKERS)
             cpu = ", ".join(f"{w} {_hms(rep.cost(10_000, w, cpu=True))}" for w in COST_WORKERS)
+            mix = " (this spec's mix of modes)" if len(spec.modes) > 1 else ""
             print(
-                f"  a 10,000-plan library at this per-plan wall time: {cost}; at its CPU time (a core per worker): "
-                f"{cpu} (from {timed} successful plans)"
+                f"  a 10,000-plan library at this per-plan wall time{mix}: {cost}; at its CPU time (a core per "
+                f"worker): {cpu} (from {timed} successful plans)"
             )
+        elif timed:
+            print(
+                f"  no 10,000-plan cost projection: {timed} successful plan{'s' if timed > 1 else ''} timed in this "
+                f"run (at least {MIN_COST_PLANS} needed)"
+            )
+    per_mode = _per_mode_cpu(args.out)
+    if len(per_mode) > 1:
+        print(
+            "  per mode (the library's successful plans, mean CPU on their worker, warm-ups included): "
+            + ", ".join(f"{m} {cpu:.2f} s ({n} plan{'s' if n > 1 else ''})" for m, (cpu, n) in per_mode.items())
+        )
     if rep.failed:
         _warn(
             f"{rep.failed} plans failed (recorded with their messages in {args.out}/index.jsonl; --retry-failed "
@@ -141,13 +155,31 @@ def _build(args: argparse.Namespace) -> int:
     return 0
 
 
+def _per_mode_cpu(libdir) -> dict:
+    """mode -> (mean CPU s, count) over the successful plans of a library's index that record their CPU."""
+    from ..librarybuild import read_index
+
+    acc: dict = {}
+    for e in read_index(libdir)[0].values():
+        if e.get("success") and isinstance(e.get("cpu_s"), (int, float)):
+            tot, n = acc.get(e["mode"], (0.0, 0))
+            acc[e["mode"]] = (tot + float(e["cpu_s"]), n + 1)
+    return {m: (tot / n, n) for m, (tot, n) in acc.items()}
+
+
 def _print_fit(summary: dict) -> None:
     for g in summary["groups"]:
         comps = ", ".join(f"{n} {k}" for n, k in g["components"].items())
+        plans = f"{g['plans']} plan{'s' if g['plans'] != 1 else ''}"
         print(
-            f"  fitted {g['mode']} / {g['soil']}: {g['plans']} plans over {', '.join(g['axes']) or 'no parameter'}; "
+            f"  fitted {g['mode']} / {g['soil']}: {plans} over {', '.join(g['axes']) or 'no parameter'}; "
             f"PCA components per phase: {comps}"
         )
+        if not g["axes"]:
+            _warn(
+                f"the {g['mode']} / {g['soil']} fit has no varying parameter ({plans}): a query can only return "
+                "that plan, at its own values (--extrapolate generates from it without any trend)"
+            )
         for n, e in g["leave_one_out"].items():
             print(
                 f"    {n}: leave-one-out duration error mean {e['tf_mean_abs_s'] * 1e3:.1f} ms, max "
@@ -166,6 +198,7 @@ def _fit(args: argparse.Namespace) -> int:
 
 def _query(args: argparse.Namespace) -> int:
     from ..library import MotionLibrary
+    from ..libraryranges import check_query_units
     from ..outputs import StagedFolder
     from .planning import _failed_target, _holds_success, _print_cycle
 
@@ -173,6 +206,13 @@ def _query(args: argparse.Namespace) -> int:
     with StagedFolder(out, known=QUERY_FILES, marker=f"excavator-pin {_version()} library query") as stage:
         args.stage = stage
         lib = MotionLibrary.load(args.libdir)
+        asked = {"dig_x": args.dig_x, "dig_depth": args.dig_depth, "truck_swing": args.truck_swing}
+        asked["truck_distance"] = args.truck_distance
+        try:
+            check_query_units(lib.model, asked)  # mm or degrees: said before the library's hull is consulted
+        except ExcavatorPinError as exc:
+            option = str(exc).split(" ", 1)[0]
+            raise type(exc)(f"--{option.replace('_', '-')}: {exc}") from None
         result = lib.query(
             dig_x=args.dig_x,
             dig_depth=args.dig_depth,
@@ -187,8 +227,12 @@ def _query(args: argparse.Namespace) -> int:
             dense=args.dense,
         )
         rec = result.provenance["library"]
+        if result.success and not result.energy:  # a generated (or retimed) motion: its energy, as a plan's
+            from ..energy import cycle_energy
+
+            result.energy = cycle_energy(lib.model, result).to_dict()
         _print_cycle(result, lib.model.name)
-        how = f"polished in {rec['polish_time_s']:.2f} s" if rec["polished"] else "generated"
+        how = f"polished in {rec['polish_time_s']:.2f} s; " if rec["polished"] else ""
         samples = sorted(set((rec.get("recheck_samples") or {}).values()))
         if len(samples) == 1:
             check = f"the {samples[0]}-sample re-check"
@@ -197,12 +241,17 @@ def _query(args: argparse.Namespace) -> int:
         else:
             check = "the re-check"
         print(
-            f"  {how}; generated in {rec['query_time_s'] * 1e3:.1f} ms with {check}"
+            f"  {how}generated in {rec['query_time_s'] * 1e3:.1f} ms with {check}"
             f"{' (--dense)' if rec.get('dense') else ''} (the first query of a process includes loading the "
             "dynamics kernels)"
         )
+        if rec.get("extrapolated"):
+            print(
+                "  extrapolated: the task lies outside the library's successful plans (--extrapolate); the "
+                "generator's figures there are not backed by plans"
+            )
         for ph in rec.get("solved") or []:
-            print(f"  {ph['phase']}: {ph['solved']}")
+            print(f"  {ph['phase']}: {ph['solved'].replace('asked for (search=True)', 'asked for by --search')}")
         if rec.get("retimed"):
             what = (
                 "the generated motion the polish started from was slowed down"
