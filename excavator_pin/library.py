@@ -32,6 +32,7 @@ import json
 import logging
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -323,7 +324,8 @@ class MotionLibrary:
         }
         if polish:
             t1 = time.perf_counter()
-            polished = polish_cycle(self.model, script, task.mode, self._starts(g, p, ends, result), search=search)
+            starts, start_mode = self._polish_starts(task, g, p, ends, result)
+            polished = polish_cycle(self.model, script, task.mode, starts, search=search)
             record.update(
                 polished=True,
                 generated=False,
@@ -331,6 +333,7 @@ class MotionLibrary:
                 generated_success=result.success,
                 generated_duration_s=result.duration,
                 asked_mode=task.mode,
+                start_mode=start_mode,
                 solved=polished._polish,
             )
             result = polished
@@ -346,6 +349,37 @@ class MotionLibrary:
     def _starts(self, g: GroupFit, p: np.ndarray, ends: list, generated: CycleResult, finest: bool = False):
         """Per phase, the polish's start (:func:`~excavator_pin.librarypolish.polish_starts`)."""
         return polish_starts(g, p, ends, generated, self.entries, POLISH_NEIGHBOURS, finest, self._matrices)
+
+    def _polish_starts(self, task: Task, g: GroupFit, p: np.ndarray, ends: list, generated: CycleResult):
+        """``(starts, mode)``: per phase where a polish starts, and the mode of the library plans it starts from.
+
+        A min-time polish solves the direct formulation (:mod:`~excavator_pin.librarypolish`), so where the
+        library also holds min-time-direct plans on the task's soil whose hull contains the task, it starts
+        from those: their generated motion, grids and BFGS matrices (direct optima of the neighbouring
+        tasks). The min-time plans are minimum-torque solutions at the line search's durations, smoother
+        and slower than a direct optimum: from them the dig's polish took 87 SLSQP iterations where the
+        direct plans' start took 14 (one task), 1.6x the CPU over 30 held-out tasks
+        (``benchmarks/bench_library.py``). The shorter-duration check keeps the min-time plans' shapes.
+        """
+        starts = self._starts(g, p, ends, generated)
+        d = self.fits.get(("min-time-direct", task.soil)) if task.mode == "min-time" else None
+        if (
+            d is None
+            or d.axes != g.axes
+            or any(abs(getattr(task, k) - v) > 1e-9 * max(1.0, abs(v)) for k, v in d.fixed.items())
+            or not d.contains(p)
+        ):
+            return starts, task.mode
+        phases = [
+            SimpleNamespace(phase=ph.phase, control_points=C, tf=tf)
+            for ph, (C, tf) in zip(generated.phases, d.predict(p, ends))
+        ]
+        direct = polish_starts(
+            d, p, ends, SimpleNamespace(phases=phases), self.entries, POLISH_NEIGHBOURS, False, self._matrices
+        )
+        for s, own in zip(direct, starts):
+            s.neighbours, s.source = own.neighbours, "the library's min-time-direct motion"
+        return direct, d.mode
 
     def _matrices(self, key: str) -> dict:
         """A training plan's final BFGS matrices by (phase, formulation) (cached; {} for a plan folder

@@ -84,6 +84,7 @@ class PhaseStart:
             poses: the time-scaled starts of min-time's shorter-duration check.
         hessians: SLSQP's starting BFGS matrix by formulation ("min-time-direct", "min-torque"; packed),
             from the nearest training plans ({} = the identity).
+        source: where the start comes from, for the messages (None: "the library's motion").
     """
 
     control_points: np.ndarray
@@ -92,6 +93,7 @@ class PhaseStart:
     added_samples: np.ndarray | None = None
     neighbours: list | None = None
     hessians: dict | None = None
+    source: str | None = None
 
 
 #: the iteration budget of a direct polish, as a fraction of a cold solve's (``3 * maxiter`` for the direct
@@ -225,7 +227,8 @@ def _polish_phase(mode: str, client, bc, spec, opts, guess, labels, start: Phase
     """One phase's polish: (result, what was solved)."""
     o = _grid(opts, start.samples)
     x0 = np.asarray(start.control_points, float)[3:-3].reshape(-1)
-    where = f"from the library's motion on the nearest plans' {o.samples}-sample grid"
+    source = start.source or "the library's motion"
+    where = f"from {source} on the nearest plans' {o.samples}-sample grid"
     if mode == "min-torque":
         h = (start.hessians or {}).get("min-torque")
         r = solve_min_torque(

@@ -551,6 +551,40 @@ def test_min_time_polish_says_what_it_solved(library):
         assert b.mode == "min-time" and b.tf <= a.tf * (1 + 1e-9)
 
 
+def test_min_time_polish_starts_from_the_direct_plans_where_the_library_has_them(library, monkeypatch):
+    """A min-time polish (the direct formulation) starts from the min-time-direct group's generated motion, grids
+    and matrices when that group covers the task, keeping the min-time plans' shapes for the shorter-duration
+    check; without it, or outside its hull, from the min-time group's own."""
+    import dataclasses
+
+    from excavator_pin.libraryfit import PhaseFit
+
+    d = library.fits[("min-time-direct", "loam")]
+    # a stand-in min-time group: the same plans with every phase's mean feature shifted (other motions)
+    shifted = {n: PhaseFit(f.mean + 1e-3, f.axes, f.params, f.coeffs, f.explained) for n, f in d.phases.items()}
+    mt = dataclasses.replace(d, mode="min-time", phases=shifted)
+    monkeypatch.setitem(library.fits, ("min-time", "loam"), mt)
+    task = dataclasses.replace(library._task({"dig_x": 7.3, "truck_swing": 1.45}, None), mode="min-time")
+    p = np.array([getattr(task, a) for a in mt.axes])
+    script = library._fast_task_script(task)
+    ends = [(s.start, s.end) for s in script.phases]
+    gen = library._recheck(task, script, mt.predict(p, ends))
+    starts, start_mode = library._polish_starts(task, mt, p, ends, gen)
+    assert start_mode == "min-time-direct"
+    own = library._starts(mt, p, ends, gen)
+    for s, (C, tf), o, ph in zip(starts, d.predict(p, ends), own, gen.phases):
+        assert np.array_equal(s.control_points, C) and s.tf == tf
+        assert not np.allclose(s.control_points, ph.control_points)  # not the min-time group's motion
+        assert s.source == "the library's min-time-direct motion"
+        assert all(np.array_equal(a[0], b[0]) for a, b in zip(s.neighbours, o.neighbours))
+    # outside the direct group's hull (or without it): the min-time group's own start
+    monkeypatch.setattr(type(d), "contains", lambda self, x, tol=1e-9: self is not d)
+    starts, start_mode = library._polish_starts(task, mt, p, ends, gen)
+    assert start_mode == "min-time" and all(s.source is None for s in starts)
+    for s, ph in zip(starts, gen.phases):
+        assert np.array_equal(s.control_points, ph.control_points)
+
+
 def test_query_recheck_is_the_planners(library):
     """The query's check (check_generated) of a planned phase on the planner's own re-check grid (dense_factor
     times the grid it optimised on, refined or not) gives the planner's ratios and verdict."""
