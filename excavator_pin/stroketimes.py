@@ -195,6 +195,19 @@ def _feasible(model, tau, v, qa, mode, table1) -> tuple[np.ndarray, np.ndarray]:
     return np.all(out.ratios <= 1.0, axis=1), np.argmax(out.ratios, axis=1)
 
 
+def _unheld(model, name: str, a: int, x: float, tau, qa, mode: str, table1: bool) -> str:
+    """The message for a test posture the hydraulics cannot hold at rest (unit, the limit, what to check)."""
+    out = circuit_constraints(model, tau, np.zeros((1, 4)), mode, qa, table1=table1)
+    j = int(np.argmax(out.ratios[0]))
+    at = f"swing {x:.4f} rad" if a == 0 else f"{model.cylinders[a - 1].name} stroke {x:.4f} m"
+    hydraulics = "Table-1 limits" if table1 else "circuit"
+    return (
+        f"stroke test {name}: the test posture at {at} cannot be held at rest by the {hydraulics} "
+        f"({out.names[j]!r} at {out.ratios[0, j]:.2f} x its limit): the machine is too weak for its own front "
+        "(check the cylinder bores and counts, the relief pressures and the front's masses in machine.toml)"
+    )
+
+
 def _one(model: ExcavatorModel, name: str, mode: str, n: int, table1: bool) -> StrokeTime:
     a, d = STROKE_TESTS[name]
     qa0, x0, x1 = performance_postures(model)[name]
@@ -231,7 +244,7 @@ def _one(model: ExcavatorModel, name: str, mode: str, n: int, table1: bool) -> S
         first_bad = np.where(ok.all(axis=1), grid.size - 1, np.argmin(ok, axis=1))
         if np.any(first_bad == 0) and not _:
             k = int(np.argmax(first_bad == 0))
-            raise ExcavatorPinError(f"stroke test {name}: the posture at {xs[k]:.4f} cannot be held by the circuit")
+            raise ExcavatorPinError(_unheld(model, name, a, xs[k], tau0[k : k + 1], Qc[k : k + 1], mode, table1))
         good = np.maximum(first_bad - 1, 0)
         base = lim if _ else np.zeros(n + 1)
         new = base + grid[good]

@@ -157,3 +157,30 @@ def test_cli_uncalibrated_model_is_not_judged(model_copy, capsys):
     assert main(["stroke-times", "--model", str(model_copy), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["band"]["inside"] is None and "not judged" in out["band"]["note"]
+
+
+def test_a_front_the_circuit_cannot_hold_says_so(tmp_path, capsys):
+    """Boom cylinders far too small (bore 50 mm): the boom test posture cannot be held at rest. One line, exit
+    2, naming the stroke in m, the limit and its ratio (the head pressure holding the front over the port
+    relief, by hand from the inverse dynamics) and what to check."""
+    from test_cycleholds import _weak_model
+
+    from excavator_pin.dynamics import inverse_dynamics
+
+    weak = _weak_model(tmp_path)
+    with pytest.raises(ExcavatorPinError) as exc:
+        stroke_times(weak, "power")
+    msg = str(exc.value)
+    m = re.search(r"stroke test boom_raise: the test posture at boom stroke ([0-9.]+) m cannot be held at rest", msg)
+    assert m, msg
+    assert "'boom head (port relief)' at" in msg and "cylinder bores" in msg
+    ratio = float(re.search(r"at ([0-9.]+) x its limit", msg).group(1))
+    qa = performance_postures(weak)["boom_raise"][0]
+    qa = qa.copy()
+    qa[1] = float(m.group(1))
+    tau = inverse_dynamics(weak, qa, np.zeros(4), np.zeros(4)).tau_a
+    by_hand = tau[1] / weak.cylinders[0].head_area / circuit_spec(weak).port_relief
+    assert by_hand == pytest.approx(ratio, abs=0.02)
+    assert main(["stroke-times", "--model", str(tmp_path / "weak")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
