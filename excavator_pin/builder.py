@@ -64,6 +64,8 @@ class BuildReport:
             brochures use their own pressure, e.g. a power boost, and bucket position).
         reach_at_ground: True if the sheet gives ``max_digging_reach_at_ground``: ``reach`` in asked /
             achieved is then the reach with the tip on the ground plane (:func:`reach_at_ground`).
+        script: the motion script in ``out`` to plan with: ``cycle.toml``, or ``cycle.draft.toml`` when the
+            kept ``cycle.toml`` does not load with the new model; "" when the new draft does not load.
     """
 
     name: str
@@ -85,6 +87,7 @@ class BuildReport:
     design: DesignChecks | None = None
     forces: dict[str, tuple[float, float]] = field(default_factory=dict)
     reach_at_ground: bool = False
+    script: str = "cycle.toml"
 
     @property
     def ok(self) -> bool:
@@ -291,13 +294,86 @@ def reach_at_ground(model, grid: int = 9, start: np.ndarray | None = None) -> fl
     return best
 
 
+#: machine.toml values build-model derives by a rule: (table, key) -> the sheet figures ("table.key") it
+#: follows from ("a|b": a if the sheet gives it, else b); for the messages of a model that does not load
+DERIVED: dict[tuple[str, str], tuple[str, ...]] = {
+    ("swing", "relief_pressure"): (
+        "swing.torque",
+        "swing.speed",
+        "swing.max_flow|hydraulics.pump_flow",
+        "swing.motor_displacement",
+        "swing.reduction",
+    ),
+    ("swing", "motor_displacement"): ("swing.max_flow|hydraulics.pump_flow", "swing.speed", "swing.reduction"),
+    ("swing", "max_flow"): ("hydraulics.pump_flow",),
+    ("hydraulics", "max_total_flow"): ("hydraulics.pump_count", "hydraulics.pump_flow"),
+    ("hydraulics", "power_limit"): ("hydraulics.engine_power",),
+    ("bucket", "inner_width"): ("bucket.width",),
+    ("bucket", "struck_capacity"): ("bucket.capacity",),
+}
+#: machine.toml keys copied from a sheet key of another name
+SHEET_KEY = {("swing", "max_torque"): "torque", ("swing", "max_speed"): "speed"}
+
+
+def _sheet_error(sh: Sheet, msg: str, machine_path: Path, notes: dict[str, str]) -> str:
+    """The error of a designed model that does not load, told in the sheet's terms: its file, table and key
+    (a ``[circuit]`` value, a figure copied from the sheet), or the sheet figures a derived value follows
+    from; never the temporary folder's path."""
+    import re
+
+    where = str(sh.path) if sh.path is not None else "sheet"
+    staged = f"{machine_path}: "
+    if not msg.startswith(staged):
+        return f"{where}: the designed model does not load: {msg.replace(str(machine_path.parent), '<model>')}"
+    rest = msg[len(staged) :]
+    if rest.startswith("[circuit]") or rest.startswith("[hydraulics] field 'model'"):
+        return f"{where}: {rest.replace('[hydraulics] field', '[circuit] field', 1)}"
+    m = re.match(r"\[(\w+)\] field '(\w+)'(.*)$", rest, flags=re.S)
+    if m is None:
+        return f"{where}: the designed model does not load: machine.toml: {rest}"
+    table, key, tail = m.groups()
+    tail = tail.lstrip(": ")
+    source = notes.get(f"{table}.{key}", "")
+    if source.startswith("[rule]") and (table, key) in DERIVED:
+        given = []
+        for names in DERIVED[(table, key)]:
+            for name in names.split("|"):
+                t, k = name.split(".")
+                v = getattr(sh, t, {}).get(k)
+                if v is not None:
+                    given.append(f"[{t}] {k} = {v:g}")
+                    break
+        return (
+            f"{where}: machine.toml [{table}] {key} is derived by the rule '{source[7:]}' from "
+            f"{', '.join(given)}: {tail}; check those figures (SI units), or give [{table}] {key} in the sheet"
+        )
+    return f"{where}: [{table}] {SHEET_KEY.get((table, key), key)}: {tail}"
+
+
+def _other_machine(out: Path, name: str) -> str:
+    """What ``out/machine.toml`` holds if it is not the machine ``name`` ("" if none or the same)."""
+    path = out / "machine.toml"
+    if not path.is_file():
+        return ""
+    try:
+        import tomllib
+    except ImportError:  # pragma: no cover - Python 3.10
+        import tomli as tomllib
+    try:
+        old = tomllib.loads(path.read_text()).get("machine", {}).get("name")
+    except (tomllib.TOMLDecodeError, AttributeError, UnicodeDecodeError):
+        return "a machine.toml that does not read"
+    return "" if old == name else (f"another machine ({old!r})" if isinstance(old, str) else "a machine with no name")
+
+
 def build_model(sheet: str | Path | dict | Sheet, out: str | Path, *, force: bool = False) -> BuildReport:
     """Build a model folder from a machine sheet.
 
     Args:
         sheet: a sheet file (TOML), its contents as a dict, or a :class:`~excavator_pin.sheet.Sheet`.
         out: the model folder to write (created if missing; other files in it are left alone).
-        force: write the closest model even when the sheet's figures cannot all be met.
+        force: write the closest model even when the sheet's figures cannot all be met, and replace a model
+            of another machine (another ``[machine] name`` in ``out/machine.toml``).
 
     Returns:
         The :class:`BuildReport` (figures asked and achieved, errors, mass, warnings, build time, checks).
@@ -305,7 +381,8 @@ def build_model(sheet: str | Path | dict | Sheet, out: str | Path, *, force: boo
     Raises:
         SheetError: a bad sheet (file, table, key and what was expected).
         BuildError: the figures cannot all be met within 1 % (each miss named, with how much) and
-            ``force`` is False, or the designed model does not load.
+            ``force`` is False, ``out`` holds a model of another machine and ``force`` is False, or the
+            designed model does not load.
     """
     from .cycle import load_script
     from .kinematics import workspace
@@ -316,6 +393,12 @@ def build_model(sheet: str | Path | dict | Sheet, out: str | Path, *, force: boo
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ExcavatorPinError(f"{out}: exists and is not a folder")
+    other = _other_machine(out, sh.name)
+    if other and not force:
+        raise BuildError(
+            f"{out}: holds the model of {other}, not {sh.name!r}: give another --out, or force=True (--force) to "
+            "replace it"
+        )
     source = sh.path.name if sh.path is not None else "a sheet"
     sc = Scales.of(sh)
     design = design_linkage(sh)
@@ -361,7 +444,7 @@ def build_model(sheet: str | Path | dict | Sheet, out: str | Path, *, force: boo
         try:
             model = load_model(tmp)
         except ExcavatorPinError as exc:
-            raise BuildError(f"{sh.path or 'sheet'}: the designed model does not load: {exc}") from None
+            raise BuildError(_sheet_error(sh, str(exc), tmp / "machine.toml", notes)) from None
         ws = workspace(model)
         ground = None
         if sh.reach_at_ground:
@@ -405,16 +488,25 @@ def build_model(sheet: str | Path | dict | Sheet, out: str | Path, *, force: boo
             + " (build with force=True / --force to write the closest model)"
         )
     warnings = [*misses, *sh.warnings, *checks.warnings, *(f"draft cycle: {n}" for n in draft_notes)]
+    if sh.circuit.get("model") == "circuit" and not set(sh.circuit) - {"model"}:
+        warnings.append(
+            f'{source}: [circuit] model = "circuit" and no other key: the circuit takes the design-rule defaults '
+            "of excavator_pin.circuitspec (engine speeds, pump displacement, spool flows, regeneration), not "
+            "calibrated to this machine (docs/sheet-format.md, [circuit])"
+        )
     out.mkdir(parents=True, exist_ok=True)
+    script = "cycle.toml"
     if existing.is_file():
         cycle_note = "kept the existing file" + (f" (it does not load: {cycle_problem})" if cycle_problem else "")
         if cycle_problem:
             texts["cycle.draft.toml"] = draft
+            script = "cycle.draft.toml"
             cycle_note += "; the new draft is cycle.draft.toml"
             warnings.append(f"the kept cycle.toml does not load with the new model: {cycle_problem}")
     else:
         texts["cycle.toml"] = draft
         cycle_note = "new draft" + (f" (it does not load: {cycle_problem})" if cycle_problem else "")
+        script = "" if cycle_problem else script
         if cycle_problem:
             warnings.append(f"the draft cycle.toml does not load: {cycle_problem}")
     info = {
@@ -469,8 +561,9 @@ def build_model(sheet: str | Path | dict | Sheet, out: str | Path, *, force: boo
         design=checks,
         forces=forces,
         reach_at_ground=sh.reach_at_ground,
+        script=script,
     )
     report.build_time_s = time.perf_counter() - t0
-    for wmsg in warnings:
-        log.warning("%s", wmsg)
+    for wmsg in warnings:  # in the report (printed once by the CLI); logged for --verbose
+        log.info("%s", wmsg)
     return report

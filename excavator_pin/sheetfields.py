@@ -196,7 +196,11 @@ class SheetReader:
             raise self.err(table, shown, f"expected a whole number, got {v!r}")
         v = float(v)
         if v <= 0:
-            raise self.err(table, shown, f"expected a positive number ({unit}), got {v:g}")
+            raise self.err(
+                table,
+                shown,
+                f"expected a positive {'whole ' if integer else ''}number{f' ({unit})' if unit else ''}, got {v:g}",
+            )
         if hint is not None and hint[0](v):
             raise self.err(table, shown, f"{v:g} {unit} {hint[1](v)}")
         if not lo <= v <= hi:

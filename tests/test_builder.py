@@ -174,7 +174,26 @@ def test_existing_cycle_is_kept(tmp_path):
     assert (out / "cycle.toml").read_text() == (SHIPPED / "cycle.toml").read_text()
     assert (out / "cycle.draft.toml").is_file()
     assert any("kept cycle.toml does not load" in w for w in report.warnings)
+    assert report.script == "cycle.draft.toml"  # what to plan with (the CLI's "next:" hint)
     ep.load_script(ep.load_model(out), out / "cycle.draft.toml")
+
+
+def test_a_model_of_another_machine_is_replaced_only_with_force(built, tmp_path):
+    """build-model --out on a folder holding another machine's model refuses (like import), naming both."""
+    _, folder = built["excavator_3t"]
+    out = tmp_path / "m"
+    shutil.copytree(folder, out)
+    before = (out / "machine.toml").read_text()
+    with pytest.raises(BuildError, match=r"holds the model of another machine \('excavator_3t'\), not 'excavator_8t'"):
+        build_model(SHEETS / "excavator_8t.toml", out)
+    assert (out / "machine.toml").read_text() == before
+    report = build_model(SHEETS / "excavator_8t.toml", out, force=True)
+    assert ep.load_model(out).name == "excavator_8t"
+    # the 3 t draft cycle was kept: the 8 t plans with its new draft if the old one does not load
+    assert report.script in ("cycle.toml", "cycle.draft.toml")
+    assert (report.script == "cycle.draft.toml") == (out / "cycle.draft.toml").is_file()
+    # the same machine again: no force needed
+    build_model(SHEETS / "excavator_8t.toml", out)
 
 
 def test_report_serialises(built):
@@ -196,3 +215,51 @@ def test_generated_urdf_uses_the_loader_topology(built):
     assert set(TOPOLOGY) <= joints
     assert root.get("name") == "excavator_3t"
     assert joints == set(TOPOLOGY) | {"bucket_tip_fixed"}
+
+
+# ---- a designed model that does not load: told in the sheet's terms -------------------------------------
+@pytest.mark.parametrize(
+    ("append", "replace", "pattern"),
+    [
+        (
+            '\n[circuit]\nmodel = "circuit"\nengine_speed = { power = 2100 }\n',
+            None,
+            r": \[circuit\] field 'engine_speed'\.power: expected a number in 50 \.\. 500 rad/s, got 2100; "
+            r"2100 looks like rpm: give 219\.911 rad/s$",
+        ),
+        (
+            '\n[circuit]\nmodel = "circuit"\nspool_flow = { boom_raise = 340 }\n',
+            None,
+            r": \[circuit\] field 'spool_flow\.boom_raise': expected a number in 1e-06 \.\. 1 m\^3/s, got 340; "
+            r"340 looks like L/min: give 0\.00566667 m\^3/s$",
+        ),
+        (
+            "",
+            ("torque = 74.0e3", "torque = 5000.0"),
+            r": machine.toml \[swing\] relief_pressure is derived by the rule 'the torque at 92 % efficiency' from "
+            r"\[swing\] torque = 5000, \[swing\] speed = 1\.1833, \[hydraulics\] pump_flow = 0\.003575: "
+            r"1\.89355e\+06 Pa",
+        ),
+    ],
+)
+def test_a_model_that_does_not_load_names_the_sheet_figure(tmp_path, append, replace, pattern):
+    """Not the temporary .build-xxxx/machine.toml: the sheet, its table and key, with the unit hint; a derived
+    value names the sheet figures it follows from."""
+    text = (SHEETS / "excavator_20t.toml").read_text()
+    if replace:
+        assert replace[0] in text
+        text = text.replace(replace[0], replace[1], 1)
+    path = tmp_path / "s.toml"
+    path.write_text(text + append)
+    with pytest.raises(BuildError, match=pattern) as exc:
+        build_model(path, tmp_path / "m")
+    msg = str(exc.value)
+    assert msg.startswith(f"{path}: ") and ".build-" not in msg and "\n" not in msg
+    assert not (tmp_path / "m").exists()
+
+
+def test_circuit_without_calibration_warns(tmp_path):
+    text = (SHEETS / "excavator_8t.toml").read_text()
+    (tmp_path / "s.toml").write_text(text + '\n[circuit]\nmodel = "circuit"\n')
+    report = build_model(tmp_path / "s.toml", tmp_path / "m")
+    assert any('[circuit] model = "circuit" and no other key' in w and "not calibrated" in w for w in report.warnings)

@@ -30,3 +30,26 @@ def test_info_on_an_imported_model(imported, capsys):
     data = json.loads(capsys.readouterr().out)
     assert {h["cylinder"] for h in data["design_checks"]["holding"]} == {"boom", "arm", "bucket"}
     assert len(data["design_checks"]["transmission"]) == 6
+
+
+def test_build_model_next_hint_and_warnings_once(tmp_path, capsys):
+    """The kept cycle.toml does not load with the new model: "next:" names the new draft; each warning is
+    printed once (in the report on stdout, not again on stderr); another machine's folder needs --force."""
+    import shutil
+
+    from excavator_pin.model import default_model_path
+
+    sheets = Path(__file__).resolve().parents[1] / "docs" / "sheets"
+    out = tmp_path / "m20"
+    out.mkdir()
+    shutil.copy(default_model_path() / "cycle.toml", out / "cycle.toml")  # the 30 t cycle: too big for 20 t
+    assert main(["build-model", str(sheets / "excavator_20t.toml"), "--out", str(out)]) == 0
+    cap = capsys.readouterr()
+    assert cap.out.count("the kept cycle.toml does not load") == 1
+    assert "the kept cycle.toml does not load" not in cap.err
+    (last,) = [ln for ln in cap.out.splitlines() if ln.startswith("next:")]
+    assert last == f"next: excavator-pin plan --model {out} --script {out / 'cycle.draft.toml'} --out m20_results"
+    assert main(["build-model", str(sheets / "excavator_8t.toml"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "holds the model of another machine ('excavator_20t')" in err and "--force" in err
+    assert len(err.strip().splitlines()) == 1

@@ -27,10 +27,14 @@ def test_reader_checks_numbers_and_names_file_table_key():
     for v, msg in (
         (True, "expected a whole number"),
         (2.5, "expected a whole number"),
-        (-1, "expected a positive number"),
+        (-1, "expected a positive whole number, got -1$"),  # no empty unit "()" for a count
     ):
         with pytest.raises(SheetError, match=rf"m\.toml: \[hydraulics\] pump_count: {msg}"):
             r.number("hydraulics", "pump_count", v, spec)
+    with pytest.raises(SheetError, match=r"\[cylinders\] boom\.count: expected a positive whole number, got 0$"):
+        r.number("cylinders", "count", 0, CYLINDER_FIELDS["count"], name="boom.count")
+    with pytest.raises(SheetError, match=r"\[swing\] torque: expected a positive number \(N m\), got -1$"):
+        r.number("swing", "torque", -1.0, NUMBERS["swing"]["torque"])
     with pytest.raises(SheetError, match=r"\[swing\] speed: 30 rad/s looks like rpm"):
         r.number("swing", "speed", 30.0, NUMBERS["swing"]["speed"])
     with pytest.raises(SheetError, match=r"outside the plausible range 0\.2 \.\. 2\.5 rad/s"):

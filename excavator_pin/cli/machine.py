@@ -121,7 +121,13 @@ def _build_model(args: argparse.Namespace) -> int:
     else:
         for line in report.lines():
             print(line)
-        print(f"next: excavator-pin plan --model {args.out} --out {Path(args.out).name}_results")
+        results = f"--out {Path(args.out).name}_results"
+        if report.script == "cycle.toml":
+            print(f"next: excavator-pin plan --model {args.out} {results}")
+        elif report.script:
+            print(f"next: excavator-pin plan --model {args.out} --script {Path(args.out) / report.script} {results}")
+        else:
+            print(f"next: edit {Path(args.out) / 'cycle.toml'} (the draft does not load: see the warning), then plan")
     return 0
 
 
@@ -139,7 +145,10 @@ def add_commands(sub) -> None:
     bm.add_argument("sheet", help="the sheet (see docs/sheet-format.md)")
     bm.add_argument("--out", required=True, help="model folder to write (URDF, loops.toml, machine.toml, README)")
     bm.add_argument(
-        "--force", action="store_true", help="write the closest model even if the sheet's figures cannot all be met"
+        "--force",
+        action="store_true",
+        help="write the closest model even if the sheet's figures cannot all be met, and replace a model of "
+        "another machine in --out",
     )
     bm.add_argument("--json", action="store_true", help="print the build report as JSON")
     bm.set_defaults(func=_build_model)
