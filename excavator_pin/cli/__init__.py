@@ -139,6 +139,19 @@ def _check_out(args: argparse.Namespace) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit status (see the module docstring)."""
+    from ._common import PipeSafe
+
+    streams = sys.stdout, sys.stderr
+    sys.stdout, sys.stderr = PipeSafe(streams[0]), PipeSafe(streams[1])  # a closed pipe stops no command
+    try:
+        return _main(argv)
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        sys.stdout, sys.stderr = streams
+
+
+def _main(argv: list[str] | None) -> int:
     args = build_parser().parse_args(argv)
     _setup_logging(args.verbose)
     handlers = {}

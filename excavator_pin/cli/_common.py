@@ -38,6 +38,49 @@ class Interrupted(BaseException):
         self.signum = signum
 
 
+class PipeSafe:
+    """A text stream that stops writing, quietly, once its reader has gone (EPIPE: ``... | head``).
+
+    The command goes on (a plan or a library build is not stopped because nobody reads its progress) and ends
+    with its own exit status; the stream's file descriptor is pointed at ``os.devnull`` so that nothing
+    (not the interpreter's last flush either) reports "[Errno 32] Broken pipe".
+    """
+
+    def __init__(self, stream) -> None:
+        self._stream = stream
+        self.gone = False
+
+    def write(self, text: str) -> int:
+        if not self.gone:
+            try:
+                return self._stream.write(text)
+            except BrokenPipeError:
+                self._lost()
+        return len(text)
+
+    def flush(self) -> None:
+        if not self.gone:
+            try:
+                self._stream.flush()
+            except BrokenPipeError:
+                self._lost()
+
+    def _lost(self) -> None:
+        import os
+
+        self.gone = True
+        try:
+            fd = self._stream.fileno()
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, fd)
+            os.close(null)
+        except (OSError, ValueError, AttributeError):  # no descriptor (e.g. a StringIO): nothing to redirect
+            pass
+
+    def __getattr__(self, name: str):
+        return getattr(self._stream, name)
+
+
 def _on_signal(signum, frame) -> None:
     # later signals during the clean-up are ignored: the command is already ending
     for s in (signal.SIGINT, signal.SIGTERM):
