@@ -34,10 +34,32 @@ def _failed_target(out: Path) -> Path:
         k += 1
 
 
-def _print_cycle(result, model_name: str) -> None:
+def _hydraulics_text(result) -> str:
+    """Which hydraulics planned the cycle, for the header: "circuit hydraulics, power mode" / "table1 hydraulics"."""
+    h = result.hydraulics or {}
+    kind = h.get("model")
+    if not kind:
+        return ""
+    return f"{kind} hydraulics" + (f", {h['work_mode']} mode" if kind == "circuit" and h.get("work_mode") else "")
+
+
+def _energy_note(result, model) -> str:
+    """Where the energy line's figures come from when it is not the plan's own calibrated circuit: the
+    design-rule default circuit (no ``[circuit]`` in machine.toml), or the circuit after a Table-1 plan."""
+    if model is not None:
+        from ..circuitspec import circuit_spec
+
+        if not any(str(v).startswith("[machine.toml]") for v in circuit_spec(model).sources.values()):
+            return " (through the design-rule default circuit, uncalibrated)"
+    return " (bookkept through the circuit)" if (result.hydraulics or {}).get("model") == "table1" else ""
+
+
+def _print_cycle(result, model_name: str, model=None) -> None:
+    """The plan's summary; ``model`` (optional) lets the energy line say when its circuit is uncalibrated."""
     from ..cycle import phase_flags
 
-    print(f"{result.mode} cycle for {model_name} ({result.script or 'script built in code'}):")
+    how = "; ".join(x for x in (result.script or "script built in code", _hydraulics_text(result)) if x)
+    print(f"{result.mode} cycle for {model_name} ({how}):")
     for p in result.phases:
         status = "ok  " if p.success else "FAIL"
         flags = [f for f in phase_flags(p) if f != "FAILED"]
@@ -57,8 +79,9 @@ def _print_cycle(result, model_name: str) -> None:
         e = result.energy
         if e:
             per = f", {e['fuel_l_per_m3']:.3f} L/m3" if e.get("fuel_l_per_m3") else ""
+            note = _energy_note(result, model)
             print(
-                f"  energy: engine {e['engine'] / 1e3:,.0f} kJ, fuel {e['fuel_l'] * 1e3:.0f} mL{per}; work "
+                f"  energy{note}: engine {e['engine'] / 1e3:,.0f} kJ, fuel {e['fuel_l'] * 1e3:.0f} mL{per}; work "
                 f"{e['work'] / 1e3:,.0f} kJ, losses {e['losses'] / 1e3:,.0f} kJ (throttling "
                 f"{e['throttling'] / 1e3:,.0f}, pump {e['pump'] / 1e3:,.0f}, friction {e['friction'] / 1e3:,.0f}, "
                 f"relief {e['relief'] / 1e3:,.0f})"
@@ -198,7 +221,7 @@ def _plan(args: argparse.Namespace) -> int:
             if bar is not None:
                 bar.update(4 - bar.n)
                 bar.close()
-        _print_cycle(result, model.name)  # (the script's warnings were logged when it was read)
+        _print_cycle(result, model.name, model)  # (the script's warnings were logged when it was read)
         result.save(stage.path)
         written = ["result.json", "trajectory.csv", "result.npz"]
         if not args.no_figures:
@@ -278,14 +301,15 @@ def add_commands(sub) -> None:
         choices=["min-energy"],
         help="min-energy: minimum engine energy through the circuit instead of the mode's objective, at the "
         "script's durations (the default, = --mode min-torque), or with --mode min-time / min-time-direct at "
-        "--duration-cap x each phase's minimum time",
+        "--duration-cap x each phase's minimum time of the direct formulation (min-time-direct's, with either "
+        "mode; not min-time's line search)",
     )
     plan.add_argument(
         "--duration-cap",
         type=float,
         default=None,
         help="with --objective min-energy and a min-time mode: each phase's duration as a factor (>= 1) of its "
-        "minimum time (default 1.1)",
+        "minimum time by the direct formulation (min-time-direct's, also with --mode min-time) (default 1.1)",
     )
     plan.add_argument(
         "--hydraulics",
