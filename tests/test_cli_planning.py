@@ -1,0 +1,33 @@
+"""The plan command's printout (cli/planning.py): which hydraulics planned the cycle, where the energy comes from."""
+
+from __future__ import annotations
+
+import json
+
+from excavator_pin.cli import main
+from excavator_pin.model import default_model_path
+
+
+def test_plan_header_names_the_hydraulics_and_an_uncalibrated_energy(tmp_path, capsys):
+    """The shipped 20 t model has no [circuit]: it plans on Table 1, and its energy line is the design-rule
+    default circuit's, uncalibrated; the shipped 30 t (calibrated circuit) says circuit, power mode."""
+    m20 = default_model_path().parent / "excavator_20t"
+    out = tmp_path / "r20"
+    assert main(["plan", "--model", str(m20), "--mode", "min-time-direct", "--out", str(out), "--no-figures"]) == 0
+    text = capsys.readouterr().out
+    head = text.splitlines()[0]
+    assert head.startswith("min-time-direct cycle for excavator_20t (") and head.endswith("; table1 hydraulics):")
+    (energy,) = [ln for ln in text.splitlines() if ln.strip().startswith("energy")]
+    assert energy.startswith("  energy (through the design-rule default circuit, uncalibrated): engine ")
+    saved = json.loads((out / "result.json").read_text())
+    assert saved["hydraulics"]["model"] == "table1" and saved["energy"]["engine"] > 0
+    from types import SimpleNamespace
+
+    import excavator_pin as ep
+    from excavator_pin.cli.planning import _energy_note, _hydraulics_text
+
+    m30 = ep.load_model()  # calibrated circuit: no note; a Table-1 plan of it: bookkept through the circuit
+    r = SimpleNamespace(hydraulics={"model": "circuit", "work_mode": "power"})
+    assert _hydraulics_text(r) == "circuit hydraulics, power mode" and _energy_note(r, m30) == ""
+    r.hydraulics = {"model": "table1"}
+    assert _energy_note(r, m30) == " (bookkept through the circuit)"
