@@ -10,7 +10,11 @@ dump pose. SI units (m, rad, s).
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
+
+log = logging.getLogger(__name__)
 
 __all__ = ["cycle_text", "draft_cycle", "draft_script", "nearest_pose", "readme_text"]
 
@@ -245,7 +249,7 @@ def draft_script(model) -> str:
     origin = f"by draft_script from the workspace of {model.name}"
     shift, problem = 0.0, ""
     for _ in range(6):
-        text, _notes = draft_cycle(model, kx, kz, model.name, model.name, dump_shift=shift, origin=origin)
+        text, notes = draft_cycle(model, kx, kz, model.name, model.name, dump_shift=shift, origin=origin)
         truck = _truck_of(text)
         need = footprint.tail_radius + 0.5 * truck.box_width + _TAIL_GAP * kx - truck.distance
         if footprint.tail_radius <= 0 or truck.box_height <= footprint.upper_z[0]:
@@ -258,9 +262,16 @@ def draft_script(model) -> str:
             path.write_text(text)
             try:
                 load_script(model, path)
-                return text
             except ExcavatorPinError as exc:
                 problem = str(exc).replace(str(path), "the drafted script")
+            else:
+                if shift > 0:
+                    notes.append(
+                        f"the lift and dump poses moved {shift:.2f} m outward to keep the truck clear of the machine"
+                    )
+                for note in notes:  # what build-model reports as "draft cycle: ..." warnings
+                    log.warning("draft script: %s", note)
+                return text
         shift += 0.25 * kx
     raise ScriptError(
         f"{model.name}: no drafted truck-loading script passes the checks: {problem or 'truck placement'}"

@@ -58,3 +58,17 @@ def test_draft_script_moves_the_truck_out_of_a_wide_tail_swing(monkeypatch, mode
     path = tmp_path / "cycle.toml"
     path.write_text(text)
     load_script(model, path)  # the real checks: load over the box, truck clear of the real machine
+
+
+def test_draft_script_warns_when_it_moves_a_pose(caplog) -> None:
+    """Like build-model's "draft cycle: ..." warnings: the shipped 20 t's scaled dump pose is out of reach and
+    moved; draft_script says so (logged as a warning), and the moved pose is the one in the script."""
+    import logging
+
+    model = ep.load_model(MODELS / "excavator_20t")
+    with caplog.at_level(logging.WARNING, logger="excavator_pin.drafts"):
+        text = draft_script(model)
+    (msg,) = [r.getMessage() for r in caplog.records if "dump_end" in r.getMessage()]
+    assert msg.startswith("draft script: dump_end: the scaled pose") and "out of reach; used (5.580, 3.518) m" in msg
+    end = tomllib.loads(text)["dump"]["end"]
+    assert (end["x"], end["z"], end["angle"]) == (5.580, 3.518, -1.404)
