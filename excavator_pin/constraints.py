@@ -117,6 +117,7 @@ def _truck_between(
     dpts: np.ndarray | None,
     swing: np.ndarray,
     labels: list[str],
+    sample_sharp: np.ndarray,
     W: np.ndarray,
     derivatives: bool,
 ) -> list[Between]:
@@ -128,21 +129,28 @@ def _truck_between(
     samples, which the samples alone miss (a peak of several cm between the
     samples of the default lift). Features per outline point: r, z, swing.
     ``dpts`` (M, K, 2, na): the points' derivatives (None for values only).
+    ``sample_sharp`` (M, K): the outline points in the truck's blending band at the samples; a row is
+    marked sharp (:attr:`~excavator_pin.problem.Between.sharp`) where its point is in the band or one
+    of the samples it is interpolated from is.
     """
     M, K = pts.shape[:2]
     P = W.shape[0]
     rz = (W @ pts.reshape(M, 2 * K)).reshape(P, K, 2)
     th = (W @ swing)[:, None]
     c, dc_dr, dc_dz, dc_dth = truck_clearance(truck, rz[..., 0], rz[..., 1], th)
+    # in the blending band the clearance varies with the horizontal position: the sharp feature between
+    # samples (over the box it is the height above the required level, smooth in time; away from it, 1 m)
+    sharp = (dc_dr != 0.0) | (np.broadcast_to(dc_dth, c.shape) != 0.0)
+    sharp |= (W != 0.0).astype(np.int8) @ sample_sharp.astype(np.int8) > 0
     if not derivatives:
-        return [Between("truck", 1.0 - c, labels=labels)]
+        return [Between("truck", 1.0 - c, labels=labels, sharp=sharp)]
     if dpts is None:
         raise ExcavatorPinError("truck rows between the samples: derivatives asked of a values-only evaluation")
     d_point = -np.stack([dc_dr, dc_dz, np.broadcast_to(dc_dth, c.shape)], axis=-1)  # (P, K, 3)
     d_feature = np.zeros((M, K, 3, dpts.shape[-1]))
     d_feature[:, :, :2, :] = dpts
     d_feature[:, :, 2, 0] = 1.0  # the swing angle is the first coordinate
-    return [Between("truck", 1.0 - c, d_point, d_feature, labels)]
+    return [Between("truck", 1.0 - c, d_point, d_feature, labels, sharp)]
 
 
 class ExcavatorPhaseClient:
@@ -391,7 +399,8 @@ class ExcavatorPhaseClient:
                 d_q[:, :, 0] -= dc_dth
             labels = [f"outline point {j} over the truck" for j in range(c.shape[1])]
             cons.append(Constraint("truck", 1.0 - c, d_q=d_q, labels=labels, unit="m"))
-            between = functools.partial(_truck_between, self.truck, pts, dpts, q[:, 0], labels)
+            sharp = (dc_dr != 0.0) | (np.broadcast_to(dc_dth, c.shape) != 0.0)  # in the truck's blending band
+            between = functools.partial(_truck_between, self.truck, pts, dpts, q[:, 0], labels, sharp)
         if circ is None:  # Table 1: the unloaded side at 0 Pa, flows A v, power sum max(tau v, 0)
             p_head, p_rod = cylinder_pressures(model, tau[:, 1:])
             extra.update(p_head=p_head, p_rod=p_rod, flow=pump_flows(model, v), power_total=total_power(tau, v))

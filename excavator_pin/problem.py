@@ -87,6 +87,9 @@ class Between:
         d_feature: (M, k, F, na) derivative of the features at each sample with respect to that
             sample's positions; None for values only.
         labels: optional (k,) component names.
+        sharp: optional (P, k) mask of the rows at a sharp feature of the constraint (e.g. an outline
+            point in the truck's blending band), which the samples' rows cannot stand for; the optimiser
+            may leave the other rows out of a run until one of them breaks its limit. None = all.
     """
 
     name: str
@@ -94,6 +97,7 @@ class Between:
     d_point: np.ndarray | None = None
     d_feature: np.ndarray | None = None
     labels: list[str] = field(default_factory=list)
+    sharp: np.ndarray | None = None
 
 
 @dataclass

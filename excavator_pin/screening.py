@@ -62,6 +62,9 @@ SCREEN_ROUNDS = 30
 #: from the third run of a screened solve on, each repeat also puts back the rows within this much more
 #: below the screen than the last (the first two repeats add the broken rows and those above the screen)
 SCREEN_WIDEN = 0.25
+#: rows between the samples (:mod:`excavator_pin.offgrid`) off the constraint's sharp features (``Between.sharp``)
+#: start out of a run whatever their value, and enter it, like any screened-out row, when one breaks its limit
+BETWEEN_SHARP_ONLY = True
 #: with ``rtol`` > 0 (:func:`run_slsqp`): a run counts as converged once the objective changed by at most
 #: rtol of itself over this many consecutive iterations at an iterate that holds every row to this much
 REL_COUNT = 1
@@ -71,6 +74,9 @@ REL_VIOLATION = 1e-6
 #: objectives +5e-6 (circuit) and +5e-5 (Table 1) of themselves on average, at most +4e-4; 1e-5 stopped
 #: the default Table-1 dump 0.1 % above its minimum, after one small step)
 MIN_TORQUE_RTOL = 3e-6
+#: the relative stop of the direct minimum-time solves (objective tf + eps J / tf, SLSQP's ftol 1e-9 absolute:
+#: 13 scripts x 4 phases, circuit hydraulics, 12 % fewer iterations, durations at most 5e-6 of themselves longer)
+DIRECT_RTOL = 1e-7
 
 
 def run_slsqp(
@@ -195,7 +201,15 @@ def run_slsqp(
         e0 = prob.evaluate(*split(z0), False)
         ratio = e0["ratio"]
         screen = getattr(opts, "screen", -math.inf)
-        keep = (ratio >= screen) | e0["is_global"] | ~np.isfinite(ratio)
+        smooth = e0.get("smooth") if BETWEEN_SHARP_ONLY else None  # rows between samples off a sharp feature
+
+        def near(e: dict, threshold: float) -> np.ndarray:
+            out = e["ratio"] >= threshold
+            if smooth is not None and e.get("smooth") is not None:
+                out &= ~e["smooth"]
+            return out
+
+        keep = near(e0, screen) | e0["is_global"] | ~np.isfinite(ratio)
         if ratio.size:
             keep[int(np.argmax(np.where(np.isfinite(ratio), ratio, np.inf)))] = True
         screened = not keep.all()
@@ -209,7 +223,8 @@ def run_slsqp(
             if state["stalled"]:
                 res.message = f"stopped: the largest constraint violation stalled for {stall} iterations"
                 break
-            ratio = prob.evaluate(*split(res.x), False)["ratio"]
+            e_end = prob.evaluate(*split(res.x), False)
+            ratio = e_end["ratio"]
             missed = ~keep & ~(ratio <= limit + SCREEN_TOL)
             if not missed.any() or nit >= maxiter or rounds > SCREEN_ROUNDS:
                 break
@@ -217,7 +232,7 @@ def run_slsqp(
             # and restarts after 1-3 iterations each ate the budget (24 control points, Table 1: 13 repeats,
             # 100 iterations, then 100 more on every row)
             widen = SCREEN_WIDEN * max(0, rounds - 2)
-            keep |= missed | (ratio >= screen - widen)
+            keep |= missed | near(e_end, screen - widen)
             z = state["restart"] if state["restart"] is not None else res.x
         ok = res.success and worst_of(res) <= limit + SCREEN_TOL
         if screened and not ok and stall == 0:

@@ -239,6 +239,16 @@ class _Problem:
         out["is_global"] = (
             np.concatenate([np.full(r.size, g) for r, g in zip(ratios, glob)]) if ratios else np.zeros(0, dtype=bool)
         )
+        # rows that screening may leave out whatever their value: rows between samples off a sharp feature
+        plain = [b.sharp is None for b in between]
+        out["smooth"] = (
+            None
+            if all(plain)
+            else np.concatenate(
+                [np.zeros(out["ratio"].size - sum(b.ratio.size for b in between), bool)]
+                + [np.zeros(b.ratio.size, bool) if b.sharp is None else ~b.sharp.reshape(-1) for b in between]
+            )
+        )
         if derivatives:  # computed when first asked for (SLSQP asks at accepted points, not at rejected trials)
             out = _Evaluated(out)
             sel = self._row_index(out["sizes"])

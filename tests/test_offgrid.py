@@ -127,3 +127,30 @@ def test_a_lift_over_the_truck_keeps_the_margin_on_the_dense_grid(lift_setup):
     assert r.success, r.message
     assert r.constraint_ratios["truck"] <= 1.0 - PlannerOptions().margin + 1e-3
     assert "truck" in r.active_constraints or r.constraint_ratios["truck"] < 0.98
+
+
+def test_sharp_rows_are_those_in_the_trucks_band(model, lift_setup, rng):
+    # at the samples themselves (W = I) the sharp rows are the outline points where the clearance blends
+    # between "over the box" and "away" (0 < I < 1; I = dc/dz of the truck clearance)
+    client, bc = lift_setup
+    prob = _Problem(client, bc, PlannerOptions(), 21)
+    x = _initial_x(prob, 5.5, None) + 0.01 * rng.standard_normal(prob.nx)
+    Q, V, A = prob.samples_of(prob.controls(x, 5.5), 5.5)
+    ev = client.evaluate(Q, V, A, True)
+    (b,) = ev.between(np.eye(len(Q)), True)
+    # the blend I (0 over nothing, 1 over the box) is dc/dz: sharp exactly where it is strictly between
+    blend = -b.d_point[..., 1]
+    assert np.array_equal(b.sharp, (blend > 0) & (blend < 1))
+    assert b.sharp.any() and not b.sharp.all()
+    W = prob._between()[3]
+    (bw,) = ev.between(W, False)
+    assert bw.sharp.shape == bw.ratio.shape
+    # a sharp sample makes every point interpolated from it sharp
+    sample_sharp = b.sharp
+    from_sharp = (W != 0) @ sample_sharp.astype(int) > 0
+    assert np.all(bw.sharp[from_sharp])
+    # and the transcription marks the other rows between samples as smooth (screening may leave them out)
+    e = prob.evaluate(x, 5.5, False)
+    _, a, end = e["slices"][-1]
+    assert e["smooth"] is not None and not e["smooth"][:a].any()
+    assert np.array_equal(e["smooth"][a:end], ~bw.sharp.reshape(-1))
