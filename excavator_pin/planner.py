@@ -58,7 +58,7 @@ from .recheck import (  # noqa: F401 (RATIO_TOL: re-exported)
     _precheck,
     add_flag,
 )
-from .screening import MIN_TORQUE_RTOL
+from .screening import DIRECT_RTOL, MIN_TORQUE_RTOL
 from .spline import BoundaryConditions
 from .transcription import _initial_x, _Problem, blas_threads, run_slsqp
 
@@ -383,6 +383,7 @@ def _slsqp_direct(
         ftol=opts.ftol * 1e-2,
         phase=phase,
         hessian=hessian,
+        rtol=DIRECT_RTOL,
     )
 
 
