@@ -41,6 +41,11 @@ def check_machine_keys(path: Path, machine: dict[str, Any]) -> None:
         hint = ""
         if {"dig", "lift", "dump", "return"} & set(unknown):
             hint = "; this is a motion script: pass it as --script, and the model folder as --model"
+        elif {"working_range", "cylinders"} & set(unknown):
+            hint = (
+                f"; this is a machine sheet: build a model folder from it first "
+                f"(excavator-pin build-model {path} --out FOLDER) and pass the folder as --model"
+            )
         raise ModelError(f"{path}: unknown tables {unknown} (known: {', '.join(MACHINE_KEYS)}){hint}")
     for name, known in MACHINE_KEYS.items():
         val = machine.get(name)

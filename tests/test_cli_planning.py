@@ -31,3 +31,11 @@ def test_plan_header_names_the_hydraulics_and_an_uncalibrated_energy(tmp_path, c
     assert _hydraulics_text(r) == "circuit hydraulics, power mode" and _energy_note(r, m30) == ""
     r.hydraulics = {"model": "table1"}
     assert _energy_note(r, m30) == " (bookkept through the circuit)"
+
+
+def test_a_model_without_cycle_toml_suggests_draft_script(model_copy, tmp_path, capsys):
+    (model_copy / "cycle.toml").unlink()
+    assert main(["plan", "--model", str(model_copy), "--out", str(tmp_path / "r"), "--no-figures"]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert "has no default motion script cycle.toml; give one with --script" in line
+    assert f"excavator-pin draft-script --model {model_copy} --out {model_copy / 'cycle.toml'}" in line

@@ -71,3 +71,9 @@ def test_topology_of_the_shipped_urdf_and_of_a_wrong_tree():
         check_topology(Path("x.urdf"), M, wrong, roles)
     with pytest.raises(ep.ModelError, match=r"joints 'slew' \(role swing\) .* are missing"):
         check_topology(Path("x.urdf"), M, wrong, {**roles, "swing": "slew"})
+
+
+def test_a_machine_sheet_given_as_a_model_says_build_model(tmp_path):
+    sheet = {"machine": {"name": "x"}, "working_range": {}, "cylinders": {}, "hydraulics": {}}
+    with pytest.raises(ep.ModelError, match=r"this is a machine sheet: .*excavator-pin build-model .*s\.toml --out"):
+        check_machine_keys(tmp_path / "s.toml", sheet)

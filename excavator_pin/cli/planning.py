@@ -102,6 +102,12 @@ def _script_with_hydraulics(model, args: argparse.Namespace):
 
     from ..cycle import ScriptError, load_script
 
+    if args.script is None and model.folder is not None and not (model.folder / "cycle.toml").is_file():
+        cycle = model.folder / "cycle.toml"
+        raise ScriptError(
+            f"{cycle}: the model {model.name} has no default motion script cycle.toml; give one with --script "
+            f"(draft one: excavator-pin draft-script --model {model.folder} --out {cycle})"
+        )
     script = load_script(model, args.script)
     kind = args.hydraulics if args.hydraulics is not None else script.hydraulics
     work_mode = args.work_mode if args.work_mode is not None else script.work_mode
