@@ -382,8 +382,8 @@ def simulate_cycle(
     T, Y, status, message = _integrate(rhs, t_end, y0, t_eval, opt, atol)
     if status == "guard":
         finished = False
-        reached = f"t = {T[-1]:.2f} s of {t_end:.2f} s" if len(T) else f"no output sample of {t_end:.2f} s"
-        reasons.append(f"unfinished: the wall-time guard of {opt.wall_limit:.3g} s stopped the run at {reached}")
+        reached = f"at t = {T[-1]:.2f} s of {t_end:.2f} s" if len(T) else f"before its first sample (of {t_end:.2f} s)"
+        reasons.append(f"unfinished: the wall-time guard of {opt.wall_limit:.3g} s stopped the run {reached}")
     elif status != 0:
         finished = False
         reasons.append(f"the integrator stopped at t = {T[-1] if len(T) else 0:.2f} s: {message}")

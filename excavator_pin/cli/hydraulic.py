@@ -175,10 +175,11 @@ def _simulation_lines(d: dict, name: str, folder, mode: str, tol_mm: float) -> l
         flag = "  OPENED" if ok(e["peak"]) and e["peak"] > e["setting"] else ""
         out.append(f"    {relief:<32} {_num(e['peak'], '6.2f', ' MPa')} (setting {e['setting']:.2f}){flag}")
     part = "" if d["finished"] else " over the samples reached"
+    whole = "" if d["finished"] else f" over all {d['planned_duration_s']:.2f} s"
     relief = _num(d["relief_energy_kJ"], ",.1f", " kJ")
     out.append(
         f"  pump hydraulic energy {_num(d['pump_energy_kJ'], ',.0f', ' kJ')}{part} (the plan's steady-state "
-        f"circuit: {d['planned_pump_energy_kJ']:,.0f} kJ); through the reliefs {relief}"
+        f"circuit{whole}: {d['planned_pump_energy_kJ']:,.0f} kJ); through the reliefs {relief}"
     )
     out.append(f"  wall time {d['wall_time_s']:.1f} s, {d['rhs_evaluations']} right-hand sides")
     return out
