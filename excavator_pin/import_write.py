@@ -174,9 +174,12 @@ def trace_passive_ranges(urdf: str, points, q_file, ranges, path) -> dict[str, t
                 guess[i] = s
                 new, err = newton(guess)
                 if err > 1e-9 or np.abs(new[cols] - qk[cols]).max() > 0.3:
+                    start = q_file[f"{c}_cylinder"]
                     raise ImporterError(
-                        f"{path}: the {c} cylinder cannot reach its stroke limit: the linkage stops closing near "
-                        f"stroke {s:.4f} m (of {end:.4f} m) - a slide range longer than the linkage allows?"
+                        f"{path}: the {c} cylinder cannot reach its {'retracted' if end < start else 'extended'} "
+                        f"stroke end: from the file's stroke {start:.4f} m toward {end:.4f} m (strokes s = L - "
+                        f"L_min), the linkage stops closing near stroke {s:.4f} m: a slide range longer than the "
+                        "linkage allows, or a misplaced loop point?"
                     )
                 prev, qk = qk, new
                 lo, hi = np.minimum(lo, new[cols]), np.maximum(hi, new[cols])

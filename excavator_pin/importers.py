@@ -154,7 +154,18 @@ def _read_roles(path: Path) -> Roles:
         if "equality" not in lp:
             for side in ("a", "b"):
                 lf.string(f"link_{side}")
-                lp[f"point_{side}"] = lf.vector(f"point_{side}", 3)
+                lp[f"point_{side}"] = pt = lf.vector(f"point_{side}", 3)
+                if np.abs(pt).max() > LOOP_POINT_MAX:
+                    hint = (
+                        f"; it looks like mm (give {np.round(pt / 1e3, 6).tolist()} m)"
+                        if np.abs(pt).max() <= 1e3 * LOOP_POINT_MAX
+                        else ""
+                    )
+                    raise ImporterError(
+                        f"{path}: [[loop]] {k + 1} point_{side}: {pt.tolist()} m is farther than {LOOP_POINT_MAX:g} m "
+                        f"from the origin of link {lp[f'link_{side}']!r} (expected a point in the link's frame, "
+                        f"in m){hint}"
+                    )
     lock = imp.get("lock", [])
     if not isinstance(lock, list) or not all(isinstance(x, str) for x in lock):
         raise ImporterError(f"{path}: [import] key 'lock': expected a list of joint names, got {lock!r}")
@@ -190,6 +201,8 @@ def _read_roles(path: Path) -> Roles:
     )
 
 
+#: largest coordinate (m) of a [[loop]] point in its link's frame (the longest boom is shorter)
+LOOP_POINT_MAX = 30.0
 #: largest |ground_z| (m) of the role map: the ground plane's height in the user's world, near the machine
 GROUND_Z_MAX = 50.0
 #: lowest height (m) of the undercarriage's centre of mass above the ground plane (tracks are taller)

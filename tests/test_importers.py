@@ -291,7 +291,8 @@ def test_masses_match_mujoco(imported, mj):
 # --------------------------------------------------------------------------
 # URDF input: the shipped URDF renamed, cut open, with the loop pairs in the role map
 # --------------------------------------------------------------------------
-def test_urdf_round_trip(model, tmp_path):
+def _cut_open_urdf(model, tmp_path, point_b=None):
+    """The shipped URDF renamed u_*, cut open, and its role map (the loop pairs; ``point_b``: loop -> a point)."""
     src = (model.folder / "excavator.urdf").read_text()
     names = {n: f"u_{n}" for n in re.findall(r'<(?:link|joint) name="([^"]+)"', src)}
     (tmp_path / "mine.urdf").write_text(
@@ -300,12 +301,18 @@ def test_urdf_round_trip(model, tmp_path):
     roles = ROLES.read_text().replace('site = "teeth"', 'frame = "u_bucket_tip"')
     for r in ep.model.TOPOLOGY:
         roles = re.sub(rf'^{r} = "[^"]+"', f'{r} = "u_{r}"', roles, flags=re.M)
-    for lp in model.loops:
+    for k, lp in enumerate(model.loops):
+        pb = (point_b or {}).get(k, lp.point_b)
         roles += (
             f'\n[[loop]]\nlink_a = "u_{lp.link_a}"\npoint_a = {lp.point_a.tolist()}\n'
-            f'link_b = "u_{lp.link_b}"\npoint_b = {lp.point_b.tolist()}\n'
+            f'link_b = "u_{lp.link_b}"\npoint_b = {np.asarray(pb, float).tolist()}\n'
         )
     (tmp_path / "roles.toml").write_text(roles)
+    return tmp_path / "mine.urdf", tmp_path / "roles.toml"
+
+
+def test_urdf_round_trip(model, tmp_path):
+    _cut_open_urdf(model, tmp_path)
     report = import_model(tmp_path / "mine.urdf", tmp_path / "roles.toml", tmp_path / "out")
     imp = ep.load_model(tmp_path / "out")
     assert report.kind == "urdf"
@@ -492,3 +499,21 @@ def test_circuit_table_is_imported_and_checked(tmp_path, imported, model):
     (tmp_path / "typo.toml").write_text(text.replace("[circuit]\n", "[circuit]\nengine_sped = 1\n"))
     with pytest.raises(ImporterError, match=r"\[circuit\]: unknown keys \['engine_sped'\]"):
         import_model(MJCF, tmp_path / "typo.toml", tmp_path / "typo")
+
+
+def test_urdf_loop_point_slips_are_named(model, tmp_path):
+    """A loop point in mm names [[loop]] k point_b and the unit; a misplaced one that stops the linkage says
+    which stroke end it cannot reach, from where (not "(of 0.0000 m)")."""
+    pb = model.loops[0].point_b
+    src, roles = _cut_open_urdf(model, tmp_path, {0: pb * 1e3})
+    with pytest.raises(ImporterError, match=r"\[\[loop\]\] 1 point_b: .* farther than 30 m .* looks like mm") as exc:
+        import_model(src, roles, tmp_path / "out")
+    assert str(roles) in str(exc.value)
+    pb = pb.copy()
+    pb[0] += 0.3
+    src, roles = _cut_open_urdf(model, tmp_path, {0: pb})
+    with pytest.raises(ImporterError) as exc:
+        import_model(src, roles, tmp_path / "out")
+    msg = str(exc.value)
+    assert "the boom cylinder cannot reach its retracted stroke end: from the file's stroke 0.7265 m toward" in msg
+    assert "(of " not in msg and "misplaced loop point" in msg
