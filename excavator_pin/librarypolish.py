@@ -23,6 +23,9 @@ Per phase, by mode:
   this task's end poses), each time-scaled to ``tf (1 - tf_tol)``, are checked like the line search
   checks a start; if one holds every limit there (with the margin), a shorter duration is feasible and
   the line search runs after all (bracketed by the polished result). ``search=True`` always runs it.
+  :class:`~excavator_pin.library.MotionLibrary` starts a min-time polish from the library's
+  min-time-direct plans where it holds them (their generated motion, grids and matrices; the shorter-
+  duration check keeps the min-time plans' shapes): the direct formulation's own optima are its start.
 
 **The curvature.** SLSQP's quasi-Newton (BFGS) matrix starts at the identity in a cold solve, so even from
 a near-optimal start it spends 15-30 iterations per phase relearning the curvature. A library built since
