@@ -15,7 +15,11 @@ cylinder is impossible) it raises :class:`BuildError` naming each miss, unless
 
 An existing ``cycle.toml`` in the output folder is kept (it may hold your edits);
 the new draft then goes to ``cycle.draft.toml`` if the kept one does not load
-with the new model.
+with the new model (``BuildReport.script`` says which to plan with). An output
+folder holding the model of another machine (another ``[machine] name``) is
+replaced only with ``force=True``. A designed model that does not load is
+reported in the sheet's terms (its ``[circuit]`` key, or the sheet figures a
+derived machine.toml value follows from).
 """
 
 from __future__ import annotations
