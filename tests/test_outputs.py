@@ -149,3 +149,19 @@ def test_stale_partials_of_a_killed_run_are_removed(tmp_path):
     assert not killed.exists() and not old.exists()
     assert live.is_dir() and other.is_dir() and lookalike.is_dir() and recent.is_dir()
     assert not (out / outputs.PID_FILE).exists() and (out / outputs.MARKER).is_file()
+
+
+def test_a_killed_reports_staging_folder_is_removed(tmp_path):
+    """``report`` stages its figures in ``RESULT/.report.partial-*``: a dead process's one is swept, as
+    ``cli/results.py`` does before staging (``remove_stale_partials(RESULT / "report")``)."""
+    import subprocess
+    import sys
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    stale = Path(tempfile.mkdtemp(prefix=".report.partial-", dir=tmp_path))
+    (stale / outputs.PID_FILE).write_text(dead.stdout)
+    (stale / "cycle.png").write_bytes(b"x")
+    keep = tmp_path / "cycle.png"
+    keep.write_bytes(b"figure")
+    assert outputs.remove_stale_partials(tmp_path / "report") == [stale]
+    assert not stale.exists() and keep.read_bytes() == b"figure"

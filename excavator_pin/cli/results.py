@@ -94,7 +94,7 @@ def _report(args: argparse.Namespace) -> int:
     import os
     import tempfile
 
-    from ..outputs import signals_blocked
+    from ..outputs import PID_FILE, remove_stale_partials, signals_blocked
     from ..report import plot_cycle
 
     result, model = _load_result(args)
@@ -102,7 +102,9 @@ def _report(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise ExcavatorPinError(f"--out {out}: exists and is not a folder (report writes figures into a folder)")
     out.mkdir(parents=True, exist_ok=True)
+    remove_stale_partials(out / "report")  # a killed report's .report.partial-* (its process gone)
     stage = Path(tempfile.mkdtemp(prefix=".report.partial-", dir=out))
+    (stage / PID_FILE).write_text(f"{os.getpid()}\n")
     try:
         names = [p.name for p in plot_cycle(model, result, stage)]
         if args.html:
