@@ -40,7 +40,9 @@ def unheld_dig_end(model: ExcavatorModel, script: MotionScript) -> str | None:
     The dig's own check of its end poses cannot see its efforts (the soil force depends on the path), but the
     dig ends where the lift starts, at rest, with the dig's soil in the bucket: the lift's client at that pose
     with the least payload a successful dig leaves (:func:`least_payload`) breaks a limit there for any
-    trajectory. Checked before any phase is planned, so that the dig does not search durations in vain.
+    trajectory. Only the rows that depend on the efforts count (pressure, torque); a positional limit of the
+    lift there (its clearance, the truck) is the lift's own and fails the lift alone. Checked before any phase
+    is planned, so that the dig does not search durations in vain.
     """
     from .cycle import phase_client  # the phases' clients (cycle imports this module)
 
@@ -54,7 +56,9 @@ def unheld_dig_end(model: ExcavatorModel, script: MotionScript) -> str | None:
     label = getattr(lift, "start_label", "") or "[dig] end (= [lift] start)"
     broken = _endpoint_violations(client, BoundaryConditions(lift.start, lift.start), script.options.margin,
                                   (label, label))  # fmt: skip
-    broken = list(dict.fromkeys(broken))
+    # the efforts' rows only: a positional limit there (clearance, truck) is the lift's own, which it reports
+    held = _effort_rows(client, lift.start)
+    broken = [m for m in dict.fromkeys(broken) if any(repr(name) in m for name in held)]
     if not broken:
         return None
     kg = least_payload(model, script)
@@ -64,6 +68,17 @@ def unheld_dig_end(model: ExcavatorModel, script: MotionScript) -> str | None:
         + " (a weak cylinder or relief for this bucket and soil: check the machine's boom and arm cylinders and "
         "relief, a smaller bucket or a lighter soil)"
     )
+
+
+def _effort_rows(client, q: np.ndarray) -> set[str]:
+    """Names of the client's per-sample rows at rest at ``q`` that depend on the efforts (not positional)."""
+    Q = np.vstack([q, q])
+    ev = client.evaluate(Q, np.zeros_like(Q), np.zeros_like(Q), True)
+    return {
+        c.name
+        for c in ev.constraints
+        if not c.is_global and not (c.d_q is not None and c.d_v is None and c.d_a is None and c.d_tau is None)
+    }
 
 
 def failed_at_once(client, bc, spec, script: MotionScript, mode: str, msg: str) -> PhaseResult:

@@ -69,3 +69,23 @@ def test_weak_machine_fails_the_dig_at_once(tmp_path):
     assert "port relief" in dig.message
     # the ratio is the head pressure over the port relief's setting (within the circuit's back pressure, 1 %)
     assert p_head / ratio == pytest.approx(circuit_spec(weak).port_relief, rel=0.01)
+
+
+def test_a_positional_limit_of_the_lift_is_not_a_holding_failure(model, tmp_path):
+    """A lift clearance its start pose cannot meet (5 m) is the lift's own failure, not the dig's: only the
+    efforts' rows count for holding the load; the lift's own end-pose check still names the clearance."""
+    from excavator_pin.recheck import _endpoint_violations
+    from excavator_pin.spline import BoundaryConditions
+
+    text = ep.default_model_path().joinpath("cycle.toml").read_text()
+    path = tmp_path / "clear.toml"
+    path.write_text(text.replace("[dump]", "[lift.constraints]\nclearance = 5.0\n\n[dump]", 1))
+    script = load_script(model, path)
+    assert unheld_dig_end(model, script) is None
+    from excavator_pin.cycle import phase_client
+
+    lift = script.phases[1]
+    client = phase_client(model, "lift", script, lift.start, lift.end, payload=least_payload(model, script),
+                          limits=lift.limits)  # fmt: skip
+    broken = _endpoint_violations(client, BoundaryConditions(lift.start, lift.end), script.options.margin)
+    assert any("'clearance'" in m for m in broken)
