@@ -14,6 +14,13 @@ once more on every row from its start, and the better of the two is kept
 dense re-check of :mod:`excavator_pin.planner` never sees the screening: it
 re-evaluates every constraint on its own grid.
 
+Rows between the samples (:mod:`excavator_pin.offgrid`) off a sharp feature
+of their constraint (the evaluation's ``smooth`` mask: the truck rows over the
+box or away from it, where the samples' rows hold the smooth curve) start out
+of a run whatever their value (:data:`BETWEEN_SHARP_ONLY`) and enter it like
+any other screened-out row once one breaks its limit: the default dump passes
+317 rows to SLSQP instead of 455.
+
 Relative stop (``rtol`` > 0): SLSQP's own test is absolute (the objective
 changed by less than ``ftol`` between iterates, with the constraints held to
 it); with the circuit hydraulics' nonlinear rows the minimum-torque lift

@@ -1,4 +1,4 @@
-"""The discretised planning problem: spline samples, chain rule to the control points, screened SLSQP runs.
+"""The discretised planning problem: spline samples, its constraint rows, chain rule to the control points.
 
 :class:`_Problem` turns the free control points of one phase (and its
 duration tf) into the samples ``Q, V, A`` on a grid of M samples of
@@ -32,7 +32,10 @@ derivatives, 44 chain rules).
 
 Positional rows between the samples (an evaluation's ``between`` hook, e.g.
 the truck) are appended after the client's own rows, at the re-check grid's
-points between the samples (:mod:`excavator_pin.offgrid`).
+points between the samples (:mod:`excavator_pin.offgrid`), scaled so that
+their limit ``1 - BETWEEN_MARGIN * margin`` reads as ``1 - margin``; the
+evaluation's ``smooth`` mask marks those off a sharp feature, which the
+screening may leave out of a run.
 
 The screened SLSQP runs on these rows, the relative stop and the BLAS thread
 limit are :mod:`excavator_pin.screening`'s (:func:`run_slsqp` and
