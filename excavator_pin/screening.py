@@ -72,6 +72,8 @@ SCREEN_WIDEN = 0.25
 #: rows between the samples (:mod:`excavator_pin.offgrid`) off the constraint's sharp features (``Between.sharp``)
 #: start out of a run whatever their value, and enter it, like any screened-out row, when one breaks its limit
 BETWEEN_SHARP_ONLY = True
+#: the run on every row after a failed screened solve leaves them out too (its end must still hold them)
+FALLBACK_SHARP_ONLY = True
 #: with ``rtol`` > 0 (:func:`run_slsqp`): a run counts as converged once the objective changed by at most
 #: rtol of itself over this many consecutive iterations at an iterate that holds every row to this much
 REL_COUNT = 1
@@ -153,14 +155,14 @@ def run_slsqp(
         return -jac(deriv(z))
 
     worst: list[float] = []  # largest violation of the limit at each accepted iterate (stall test)
-    state = {"stalled": False, "last": None, "restart": None, "converged": False, "small": 0, "f": None}
+    state = {"stalled": False, "last": None, "restart": None, "converged": False, "small": 0, "f": None, "final": False}
 
     def halt(intermediate_result):
         x = np.copy(intermediate_result.x)
         r = prob.evaluate(*split(x), False)["ratio"]
         # stop a run as soon as an accepted iterate breaks a row it does not see: going on would optimise
         # a different problem; the next run, with that row, starts from the last iterate that held it
-        if prob.rows is not None and np.any(~keep & ~(r <= limit + SCREEN_TOL)):
+        if prob.rows is not None and not state["final"] and np.any(~keep & ~(r <= limit + SCREEN_TOL)):
             state["restart"] = state["last"]
             raise StopIteration
         state["last"] = x
@@ -243,8 +245,12 @@ def run_slsqp(
             z = state["restart"] if state["restart"] is not None else res.x
         ok = res.success and worst_of(res) <= limit + SCREEN_TOL
         if screened and not ok and stall == 0:
-            # screening must not cost a solve: one more run on every row from the start, kept if better
+            # screening must not cost a solve: one more run on every row from the start, kept if better (but
+            # the rows between samples off a sharp feature, which the end point must hold all the same)
             keep[:] = True
+            if smooth is not None and FALLBACK_SHARP_ONLY:
+                keep &= ~smooth
+                state["final"] = True  # one run: it does not stop for a row it leaves out
             full = run(np.asarray(z0, float), maxiter)
             nit += int(full.nit)
             rounds += 1
