@@ -256,7 +256,7 @@ def plan_reserve_auto(args: argparse.Namespace) -> int:
         written = [RECORD, "reserve_search.md", "attempts/"]
         if chosen is not None:
             best = rec.best
-            _print_cycle(chosen, model.name)
+            _print_cycle(chosen, model.name, model)
             chosen.save(stage.path)
             summary = json.loads((stage.path / "result.json").read_text())
             summary["reserve_search"] = {

@@ -231,7 +231,7 @@ def _query(args: argparse.Namespace) -> int:
             from ..energy import cycle_energy
 
             result.energy = cycle_energy(lib.model, result).to_dict()
-        _print_cycle(result, lib.model.name)
+        _print_cycle(result, lib.model.name, lib.model)
         how = f"polished in {rec['polish_time_s']:.2f} s; " if rec["polished"] else ""
         samples = sorted(set((rec.get("recheck_samples") or {}).values()))
         if len(samples) == 1:
