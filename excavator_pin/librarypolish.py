@@ -103,6 +103,14 @@ class PhaseStart:
 #: formulation): a polish that has not converged by then is planned cold
 POLISH_MAXITER = 0.25
 
+#: the relative stop of a polish's direct solves (``solve_min_time_direct(rtol=...)``; a cold plan's is
+#: :data:`~excavator_pin.screening.DIRECT_RTOL`, 1e-7): a polish starts near its optimum, and SLSQP's last
+#: iterations there move tf by less than 1e-4 of itself. 10 held-out tasks of ``bench_library``'s library
+#: (min-time-direct, CPU): polish 2.5x faster than cold at 1e-7, 2.8x at 1e-5, 4.1x at 1e-4, 3.2x at 1e-3
+#: (a looser stop sends more phases back for samples); the largest duration gap to the cold plan 0.162 % in
+#: all four; the dense re-check decides success as ever
+POLISH_RTOL = 1e-4
+
 #: how many of the nearest training plans' BFGS matrices a polish starts from (their mean; 1 = the nearest's)
 HESSIAN_NEIGHBOURS = 1
 
@@ -242,7 +250,7 @@ def _polish_phase(mode: str, client, bc, spec, opts, guess, labels, start: Phase
     # 140 iterations from a start 1.5 % long) is cut short and the phase planned cold instead
     o = replace(o, maxiter=max(1, round(POLISH_MAXITER * opts.maxiter)))
     h = (start.hessians or {}).get("min-time-direct")
-    r = solve_min_time_direct(client, bc, start.tf, options=o, x0=x0, hessian=h, **labels)
+    r = solve_min_time_direct(client, bc, start.tf, options=o, x0=x0, hessian=h, rtol=POLISH_RTOL, **labels)
     where += _FROM if h is not None else ""
     o = replace(o, maxiter=opts.maxiter)
     if mode == "min-time-direct":

@@ -362,9 +362,16 @@ def solve_min_torque(
 
 
 def _slsqp_direct(
-    prob: _Problem, z0: np.ndarray, tf_guess: float, opts: PlannerOptions, phase: str = "motion", hessian=None
+    prob: _Problem,
+    z0: np.ndarray,
+    tf_guess: float,
+    opts: PlannerOptions,
+    phase: str = "motion",
+    hessian=None,
+    rtol: float | None = None,
 ):
-    """One (screened) SLSQP run of the direct minimum-time problem (z = free control points and tf)."""
+    """One (screened) SLSQP run of the direct minimum-time problem (z = free control points and tf);
+    ``rtol``: its relative stop (None = :data:`~excavator_pin.screening.DIRECT_RTOL`)."""
     eps = opts.time_weight
 
     def grad(e):
@@ -383,7 +390,7 @@ def _slsqp_direct(
         ftol=opts.ftol * 1e-2,
         phase=phase,
         hessian=hessian,
-        rtol=DIRECT_RTOL,
+        rtol=DIRECT_RTOL if rtol is None else rtol,
     )
 
 
@@ -400,6 +407,7 @@ def solve_min_time_direct(
     start_label: str | None = None,
     end_label: str | None = None,
     hessian: np.ndarray | None = None,
+    rtol: float | None = None,
 ) -> PhaseResult:
     """Minimum time with tf as a decision variable (beyond the paper).
 
@@ -417,8 +425,12 @@ def solve_min_time_direct(
     dig of ``benchmarks/scenarios/s12_slope_down_front.toml`` failed at 121
     samples (``benchmarks/bench_planner.py``). ``hessian``: SLSQP's BFGS matrix to start from (packed,
     over the free control points and tf, e.g. another direct solve's ``PhaseResult._hessian``); None =
-    the identity (unchanged).
+    the identity (unchanged). ``rtol``: the SLSQP runs' relative stop (a run also ends at an iterate that
+    holds every row once the objective changed by at most ``rtol`` of itself; None =
+    :data:`~excavator_pin.screening.DIRECT_RTOL`); the dense re-check decides success either way.
     """
+    if rtol is not None and not (0.0 <= rtol < 1.0):
+        raise ExcavatorPinError(f"rtol = {rtol!r}: expected a relative tolerance in [0, 1)")
     opts = options or PlannerOptions()
     for v in (bc.v0, bc.v1, bc.a0, bc.a1):
         if v is not None and np.any(np.asarray(v) != 0):
@@ -434,7 +446,7 @@ def solve_min_time_direct(
     out, res = _solve_refining(
         prob,
         np.concatenate([x, [tf_guess]]),
-        lambda p, z, h=None: _slsqp_direct(p, z, tf_guess, opts, phase, h),
+        lambda p, z, h=None: _slsqp_direct(p, z, tf_guess, opts, phase, h, rtol),
         lambda p, res, it: _finish(p, res.x[:-1], res.x[-1], res, "min-time-direct", phase, t0, it),
         f"{phase} min-time-direct",
         add_first=False,

@@ -126,6 +126,21 @@ def test_min_time_really_converged(return_setup):
     assert direct.tf == pytest.approx(res.tf, rel=0.05)
 
 
+def test_direct_relative_stop_ends_earlier_near_the_same_minimum(return_setup):
+    """``solve_min_time_direct(rtol=)``: a looser relative stop (the library polish's) takes no more SLSQP
+    iterations and lands within 1e-3 of the default's duration, both passing the dense re-check; a started
+    solve from the converged trajectory then stops almost at once. A bad rtol is refused."""
+    client, bc = return_setup
+    ref = solve_min_time_direct(client, bc, 4.5, phase="return")
+    loose = solve_min_time_direct(client, bc, 4.5, phase="return", rtol=1e-4)
+    assert ref.success and loose.success, (ref.message, loose.message)
+    assert loose.iterations <= ref.iterations and loose.tf == pytest.approx(ref.tf, rel=1e-3)
+    again = solve_min_time_direct(client, bc, ref.tf, phase="return", x0=ref._x, rtol=1e-4)
+    assert again.success and again.iterations <= 5 and again.tf == pytest.approx(ref.tf, rel=1e-3)
+    with pytest.raises(ep.ExcavatorPinError, match="rtol"):
+        solve_min_time_direct(client, bc, 4.5, phase="return", rtol=1.5)
+
+
 def test_impossible_requests_fail_honestly(model, dig_setup, return_setup):
     client, bc = return_setup
     r = solve_min_torque(client, bc, 0.3, phase="return")
