@@ -27,6 +27,7 @@ from .model import ExcavatorModel
 from .outputs import atomic_path, write_json
 from .planner import PhaseResult, solve_min_time, solve_min_time_direct, solve_min_torque
 from .provenance import provenance
+from .screening import blas_threads
 from .script import PHASE_ORDER, MotionScript, PhaseSpec, ScriptError, default_script_path, load_script
 from .soil import SoilModel
 from .spline import BoundaryConditions
@@ -388,6 +389,14 @@ def plan_cycle(
         raise ExcavatorPinError(f"duration_cap: expected a factor >= 1 of the minimum time, got {duration_cap!r}")
     if not isinstance(script, MotionScript):
         script = load_script(model, script)
+    # the whole cycle with the solvers' BLAS threads (``[options] blas_threads``): between the solves too, where
+    # an idle OpenBLAS pool's spinning threads would otherwise burn the other core (and count in the CPU time)
+    with blas_threads(script.options.blas_threads):
+        return _plan_loaded(model, script, mode, progress, initial, objective, duration_cap)
+
+
+def _plan_loaded(model, script: MotionScript, mode, progress, initial, objective, duration_cap) -> CycleResult:
+    """:func:`plan_cycle` of a loaded script (its arguments as there)."""
     soil_model = SoilModel.for_bucket(script.soil, script.terrain, model.bucket)
     results = []
     payload = 0.0

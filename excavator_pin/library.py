@@ -48,6 +48,7 @@ from .librarytask import TaskScripts
 from .model import load_model
 from .outputs import write_json, write_text
 from .provenance import provenance
+from .screening import blas_threads
 from .script import load_script
 from .soil import PRESETS, SoilModel
 from .spline import SplineBasis
@@ -286,6 +287,18 @@ class MotionLibrary:
             LibraryError: unknown mode or soil, parameters outside the hull (without ``extrapolate``),
                 not fitted.
         """
+        # with the planner's BLAS threads (``[options] blas_threads`` of the base script, 1 by default): a
+        # query's arrays are small, and an idle OpenBLAS pool's spinning threads cost 9.8 against 6.4 ms CPU
+        # per query in runs of a few seconds (bench_library's new-task pass, p95 against median)
+        with blas_threads(self.script.options.blas_threads):
+            return self._query(
+                dig_x, dig_depth, truck_swing, truck_distance, soil, mode, polish, extrapolate, retime, search, dense
+            )
+
+    def _query(
+        self, dig_x, dig_depth, truck_swing, truck_distance, soil, mode, polish, extrapolate, retime, search, dense
+    ) -> CycleResult:
+        """:meth:`query` (its arguments as there)."""
         t0 = time.perf_counter()
         params = {
             "dig_x": dig_x,

@@ -59,6 +59,7 @@ from .energy import cycle_energy
 from .errors import ExcavatorPinError
 from .planner import REFINE_SCREEN, solve_min_time, solve_min_time_direct, solve_min_torque
 from .recheck import OPT_TOL, _finish
+from .screening import blas_threads
 from .soil import SoilModel
 from .spline import BoundaryConditions
 from .sqp import pack, unpack
@@ -302,6 +303,12 @@ def polish_cycle(model, script, mode: str, starts: list[PhaseStart], *, search: 
         raise ExcavatorPinError(f"polish: mode must be min-time-direct, min-time or min-torque, got {mode!r}")
     if len(starts) != len(script.phases):
         raise ExcavatorPinError(f"polish: expected {len(script.phases)} phase starts, got {len(starts)}")
+    with blas_threads(script.options.blas_threads):  # as plan_cycle: the whole cycle, between the solves too
+        return _polish_loaded(model, script, mode, starts, search)
+
+
+def _polish_loaded(model, script, mode: str, starts: list[PhaseStart], search: bool) -> CycleResult:
+    """:func:`polish_cycle` after its checks (its arguments as there)."""
     opts = script.options
     soil_model = SoilModel.for_bucket(script.soil, script.terrain, model.bucket)
     results, solved, payload, client = [], [], 0.0, None

@@ -484,3 +484,22 @@ def test_phase_flags_come_from_the_results_field_and_survive_save_and_load(tmp_p
     (tmp_path / "result.json").write_text(json.dumps(data))
     old = CycleResult.load(tmp_path)
     assert [p.flags for p in old.phases] == [(), (), (), ("not a minimum time",)]
+
+
+def test_plan_cycle_runs_with_the_scripts_blas_threads(model, monkeypatch):
+    """The whole cycle (between the phases' solves too) runs with ``[options] blas_threads`` BLAS threads, and the
+    process's own setting is given back."""
+    from threadpoolctl import threadpool_info
+
+    import excavator_pin.cycle as C
+
+    def blas():
+        return max(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+
+    seen = []
+    monkeypatch.setattr(C, "_plan_loaded", lambda *a: seen.append(blas()) or "planned")
+    before = blas()
+    script = load_script(model, None)
+    assert plan_cycle(model, script, "min-torque") == "planned"
+    assert seen == [script.options.blas_threads] == [1]
+    assert blas() == before

@@ -771,3 +771,31 @@ def test_no_grade_is_none_not_0_and_old_indexes_still_read(built, library):
     assert all(g["fixed"]["dig_depth"] is None for g in fit["groups"])
     old = {**e, "params": {**e["params"], "dig_depth": 0.0}}  # an index written before: the same task and key
     assert Task.from_entry(old) == Task.from_entry(e) and Task.from_entry(old).key == e["key"]
+
+
+def test_query_and_polish_run_with_the_planners_blas_threads(library, monkeypatch):
+    """A query (and its polish) runs with ``[options] blas_threads`` BLAS threads (1 by default) from start to end,
+    the re-check between the solves included, and gives the process its own setting back afterwards."""
+    from threadpoolctl import threadpool_info
+
+    import excavator_pin.library as L
+    import excavator_pin.librarypolish as LP
+
+    def blas():
+        return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+    seen: list[int] = []
+
+    def watch(fn):
+        def wrapped(*a, **kw):
+            seen.append(max(blas()))
+            return fn(*a, **kw)
+
+        return wrapped
+
+    monkeypatch.setattr(L, "check_generated", watch(L.check_generated))  # the query's re-check
+    monkeypatch.setattr(LP, "cycle_energy", watch(LP.cycle_energy))  # after the polish's last solve
+    before = blas()
+    library.query(dig_x=7.3, truck_swing=1.45, polish=True)
+    assert len(seen) == 5 and set(seen) == {library.script.options.blas_threads} == {1}
+    assert blas() == before
