@@ -491,13 +491,13 @@ def test_plan_cycle_runs_with_the_scripts_blas_threads(model, monkeypatch):
     process's own setting is given back."""
     from threadpoolctl import threadpool_info
 
-    import excavator_pin.cycle as C
+    import excavator_pin.cycle as cyc
 
     def blas():
         return max(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
 
     seen = []
-    monkeypatch.setattr(C, "_plan_loaded", lambda *a: seen.append(blas()) or "planned")
+    monkeypatch.setattr(cyc, "_plan_loaded", lambda *a: seen.append(blas()) or "planned")
     before = blas()
     script = load_script(model, None)
     assert plan_cycle(model, script, "min-torque") == "planned"

@@ -778,8 +778,8 @@ def test_query_and_polish_run_with_the_planners_blas_threads(library, monkeypatc
     the re-check between the solves included, and gives the process its own setting back afterwards."""
     from threadpoolctl import threadpool_info
 
-    import excavator_pin.library as L
-    import excavator_pin.librarypolish as LP
+    import excavator_pin.library as lib_mod
+    import excavator_pin.librarypolish as polish_mod
 
     def blas():
         return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
@@ -793,8 +793,8 @@ def test_query_and_polish_run_with_the_planners_blas_threads(library, monkeypatc
 
         return wrapped
 
-    monkeypatch.setattr(L, "check_generated", watch(L.check_generated))  # the query's re-check
-    monkeypatch.setattr(LP, "cycle_energy", watch(LP.cycle_energy))  # after the polish's last solve
+    monkeypatch.setattr(lib_mod, "check_generated", watch(lib_mod.check_generated))  # the query's re-check
+    monkeypatch.setattr(polish_mod, "cycle_energy", watch(polish_mod.cycle_energy))  # after the polish's last solve
     before = blas()
     library.query(dig_x=7.3, truck_swing=1.45, polish=True)
     assert len(seen) == 5 and set(seen) == {library.script.options.blas_threads} == {1}
