@@ -298,7 +298,8 @@ def test_newton_polish_path(model, rng, monkeypatch):
 def test_tree_loop_equals_one_pinocchio_call_per_sample_bit_for_bit(model):
     """engine._tree (rows by iteration, the payloads' parameters summed at once, Pinocchio's tau array
     reused) gives what a plain loop of set_payload + computeRNEADerivatives / rnea per sample gives, bit for
-    bit: a varying payload (a filling bucket), a constant one, with and without derivatives."""
+    bit: a varying payload (a filling bucket), a constant one, with and without derivatives (the Pinocchio
+    loop: values go by the compiled RNEA unless compiled=False, tested in test_kernels_rnea.py)."""
     import pinocchio as pin
 
     from excavator_pin.dynamics.engine import _engine, _tree
@@ -311,7 +312,7 @@ def test_tree_loop_equals_one_pinocchio_call_per_sample_bit_for_bit(model):
     for mass in (np.linspace(0.0, 1800.0, N), np.full(N, 700.0), np.array([0, 0, 500, 500, 0, 900, 900, 900, 1.5])):
         for deriv in (True, False):
             TR, DTQ, DTV, MM, UNIT = (np.empty((N, nv)), *(np.empty((N, nv, nv)) for _ in range(3)), np.empty((N, nv)))
-            _tree(eng, Q, V, A, mass, deriv, TR, DTQ, DTV, MM, UNIT if deriv else None)
+            _tree(eng, Q, V, A, mass, deriv, TR, DTQ, DTV, MM, UNIT if deriv else None, compiled=False)
             ref = np.empty((N, nv)), np.empty((N, nv, nv)), np.empty((N, nv, nv)), np.empty((N, nv, nv))
             for k in range(N):
                 eng.set_payload(float(mass[k]))

@@ -4,8 +4,10 @@ One :class:`_Engine` per :class:`~excavator_pin.model.ExcavatorModel` (kept in t
 model, built on first use): a private copy of the Pinocchio model whose bucket
 inertia carries the payload, a unit-payload model, the planar mechanism, the
 packed constants and scratch arrays of :mod:`excavator_pin.kernels`, and the
-buffer layouts per number of samples. :func:`_tree` runs Pinocchio on the tree,
-sample by sample. Not thread-safe: one model per thread.
+buffer layouts per number of samples. :func:`_tree` runs the tree's inverse
+dynamics: values by the compiled RNEA of :mod:`excavator_pin.kernels.rnea` (all
+samples in one call), derivatives by Pinocchio sample by sample. Not thread-safe:
+one model per thread.
 """
 
 from __future__ import annotations
@@ -75,6 +77,7 @@ class _Engine:
         self.dims = {"na": self.na, "nv": self.nv, "nc": self.nc, "ncyl": len(model.cylinders), "m": len(mech.chain)}
         self._kernels = None
         self._layouts = {}
+        self._rnea = None  # (kernel, packed tree) of the value-only RNEA, False if the tree has other joints
 
     def kernels(self):
         """The compiled kernels (compiled or loaded from the cache on first use, announced in the log)."""
@@ -139,6 +142,17 @@ class _Engine:
             lay = self._layouts[key] = (offsets, osize, ospec, wsize, wf, single)
         return lay
 
+    def rnea(self):
+        """``(kernel, packed)`` of the compiled value-only RNEA (:mod:`excavator_pin.kernels.rnea`) of the
+        tree, packed once (the bucket's parameters per sample: its own plus the payload's), or None when
+        the tree has a joint type the kernel does not run (then Pinocchio runs it)."""
+        if self._rnea is None:
+            from ..kernels import rnea as kr
+
+            packed = kr.pack_tree(self.dyn_model, self.bucket_joint, self.bucket_parameters, self.unit_parameters)
+            self._rnea = False if packed is None else (kr.get(), packed)
+        return self._rnea or None
+
     def set_payload(self, m: float) -> None:
         """The bucket's inertia with m kg of soil (its dynamic parameters are linear in m)."""
         if m != self.current_payload:
@@ -176,13 +190,22 @@ def _c(x: np.ndarray) -> np.ndarray:
     return np.array(x, dtype=np.float64, order="C")
 
 
-def _tree(eng: _Engine, Q, V, Acc, mass, deriv: bool, TR, DTQ=None, DTV=None, MM=None, UNIT=None) -> None:
-    """Pinocchio on the tree, per sample, into ``TR`` and, with derivatives, ``DTQ, DTV, MM`` (and
+def _tree(
+    eng: _Engine, Q, V, Acc, mass, deriv: bool, TR, DTQ=None, DTV=None, MM=None, UNIT=None, *, compiled: bool = True
+) -> None:
+    """The tree's inverse dynamics, per sample, into ``TR`` and, with derivatives, ``DTQ, DTV, MM`` (and
     ``UNIT``, the unit payload's inverse dynamics, unless it is None: the kernels compute it).
 
+    Values only (``deriv`` False) and ``compiled``: the compiled RNEA of :mod:`excavator_pin.kernels.rnea`
+    runs all samples in one call (the same numbers to round-off), unless the tree has a joint type it
+    does not run; otherwise, and with derivatives, Pinocchio's ``rnea`` / ``computeRNEADerivatives`` per
+    sample. Either way the model carries the last sample's payload afterwards; Pinocchio's ``dyn_data``
+    is left as it was by the compiled route (nothing reads it after a value-only call).
     ``MM`` receives what ``computeRNEADerivatives`` fills: the upper triangle of the mass matrix.
     """
     N = Q.shape[0]
+    if not deriv and compiled and N > 0 and _tree_compiled(eng, Q, V, Acc, mass, TR):
+        return
     dm, dd = eng.dyn_model, eng.dyn_data
     ml = mass.tolist()
     varying = N > 1 and min(ml) != max(ml)
@@ -210,3 +233,25 @@ def _tree(eng: _Engine, Q, V, Acc, mass, deriv: bool, TR, DTQ=None, DTV=None, MM
         TR[k] = dd.tau if tau is None else tau  # computeRNEADerivatives also runs the RNEA
         if UNIT is not None:
             UNIT[k] = rnea(um, ud, q, v, a)
+
+
+def _tree_compiled(eng: _Engine, Q, V, Acc, mass, TR) -> bool:
+    """The value-only tree RNEA by the compiled kernel into ``TR``; False (nothing done) if it cannot run it."""
+    rn = eng.rnea()
+    if rn is None:
+        return False
+    kernel, packed = rn
+    N, nv = Q.shape[0], eng.nv
+    mass = np.asarray(mass)
+    if not (Q.shape == V.shape == Acc.shape == TR.shape == (N, nv) and mass.shape == (N,)):
+        return False
+    out = TR if _writeable_c(TR) else np.empty((N, nv))
+    kernel(_c(Q), _c(V), _c(Acc), _c(mass), *packed, out)
+    if out is not TR:
+        TR[...] = out
+    eng.set_payload(float(mass[-1]))  # as the Pinocchio loop leaves the model
+    return True
+
+
+def _writeable_c(x) -> bool:
+    return type(x) is np.ndarray and x.dtype == np.float64 and x.flags.c_contiguous and x.flags.writeable

@@ -73,7 +73,7 @@ def _batch_numpy(
         DTQ, DTV, MM, UNIT = (np.empty((N, nv, nv)), np.empty((N, nv, nv)), np.empty((N, nv, nv)), np.empty((N, nv)))
         _tree(eng, Q, V, Acc, mass, True, TR, DTQ, DTV, MM, UNIT)
     else:
-        _tree(eng, Q, V, Acc, mass, False, TR)
+        _tree(eng, Q, V, Acc, mass, False, TR, compiled=False)  # Pinocchio's rnea, not the kernel
     tau_tree = TR - (np.swapaxes(J_tip, 1, 2) @ force[:, :, None])[..., 0]
     PhiT = Phi.transpose(0, 2, 1)
     tau_a = (PhiT @ tau_tree[:, :, None])[..., 0]
