@@ -311,7 +311,7 @@ class MotionLibrary:
         if search and not (polish and task.mode == "min-time"):
             raise LibraryError("search: min-time's line search below a polished duration needs polish and min-time")
         g, p = self._group(task, extrapolate)
-        script = self._load_task_script(task)[0] if polish else self._fast_task_script(task)
+        script = self._fast_task_script(task)  # a polish loads the full script only if a cold start needs it
         ends = [(s.start, s.end) for s in script.phases]
         generated = g.predict(p, ends)
         if retime and task.mode == "min-torque":
@@ -338,7 +338,8 @@ class MotionLibrary:
         if polish:
             t1 = time.perf_counter()
             starts, start_mode = self._polish_starts(task, g, p, ends, result)
-            polished = polish_cycle(self.model, script, task.mode, starts, search=search)
+            full = lambda: self._load_task_script(task)[0]  # noqa: E731 (its via poses: only for a cold start)
+            polished = polish_cycle(self.model, script, task.mode, starts, search=search, full_script=full)
             record.update(
                 polished=True,
                 generated=False,

@@ -48,6 +48,7 @@ Units: SI (m, rad, s).
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, replace
@@ -236,7 +237,7 @@ _FROM = ", SLSQP started from the nearest plans' BFGS matrix"
 
 
 def _polish_phase(mode: str, client, bc, spec, opts, guess, labels, start: PhaseStart, search: bool):
-    """One phase's polish: (result, what was solved)."""
+    """One phase's polish: (result, what was solved); ``guess()`` the cold start's path (via poses) or None."""
     o = _grid(opts, start.samples)
     x0 = np.asarray(start.control_points, float)[3:-3].reshape(-1)
     source = start.source or "the library's motion"
@@ -274,13 +275,15 @@ def _polish_phase(mode: str, client, bc, spec, opts, guess, labels, start: Phase
         )
         return r, f"min-time-direct {where} (line search not run)"
     # the line search as a cold plan runs it (its screen, its starts incl. the cold one), on the polish's grid
-    s = solve_min_time(client, bc, start.tf, options=replace(o, screen=opts.screen), guess=guess, direct=r, **labels)
+    s = solve_min_time(client, bc, start.tf, options=replace(o, screen=opts.screen), guess=guess(), direct=r, **labels)
     s.solve_time += r.solve_time
     s.iterations += r.iterations
     return s, f"min-time: line search bracketed by the direct formulation {where} ({why})"
 
 
-def polish_cycle(model, script, mode: str, starts: list[PhaseStart], *, search: bool = False) -> CycleResult:
+def polish_cycle(
+    model, script, mode: str, starts: list[PhaseStart], *, search: bool = False, full_script=None
+) -> CycleResult:
     """Plan the cycle of ``script`` warm-started from ``starts`` (one per phase; see the module docstring).
 
     Args:
@@ -289,6 +292,9 @@ def polish_cycle(model, script, mode: str, starts: list[PhaseStart], *, search: 
         mode: "min-time-direct", "min-time" or "min-torque".
         starts: the generated phases and their neighbours' grids.
         search: with min-time, always run the line search below the polished duration.
+        full_script: ``full_script()`` -> the task's script with its via poses, where ``script`` was built
+            without them (:meth:`~excavator_pin.librarytask.TaskScripts.fast`): called only if a cold start
+            needs them (a phase planned cold, min-time's line search); None = ``script`` has them.
 
     Returns:
         A :class:`~excavator_pin.cycle.CycleResult` as :func:`~excavator_pin.cycle.plan_cycle` returns it
@@ -304,20 +310,29 @@ def polish_cycle(model, script, mode: str, starts: list[PhaseStart], *, search: 
     if len(starts) != len(script.phases):
         raise ExcavatorPinError(f"polish: expected {len(script.phases)} phase starts, got {len(starts)}")
     with blas_threads(script.options.blas_threads):  # as plan_cycle: the whole cycle, between the solves too
-        return _polish_loaded(model, script, mode, starts, search)
+        return _polish_loaded(model, script, mode, starts, search, full_script)
 
 
-def _polish_loaded(model, script, mode: str, starts: list[PhaseStart], search: bool) -> CycleResult:
+def _polish_loaded(model, script, mode: str, starts: list[PhaseStart], search: bool, full_script) -> CycleResult:
     """:func:`polish_cycle` after its checks (its arguments as there)."""
+    full = [] if full_script is not None else [script]
+
+    def guess_of(k: int):
+        """The cold start's path of phase k (its via poses, from the full script), None without via poses."""
+        if not full:
+            full.append(full_script())
+        sp = full[0].phases[k]
+        return np.vstack([sp.start, sp.via, sp.end]) if len(sp.via) else None
+
     opts = script.options
     soil_model = SoilModel.for_bucket(script.soil, script.terrain, model.bucket)
     results, solved, payload, client = [], [], 0.0, None
-    for spec, start in zip(script.phases, starts):
+    for k, (spec, start) in enumerate(zip(script.phases, starts)):
         client = phase_client(
             model, spec.name, script, spec.start, spec.end, payload=payload, soil_model=soil_model, limits=spec.limits
         )
         bc = BoundaryConditions(spec.start, spec.end)
-        guess = np.vstack([spec.start, spec.via, spec.end]) if len(spec.via) else None
+        guess = functools.partial(guess_of, k)
         labels = {
             "phase": spec.name,
             "start_label": getattr(spec, "start_label", "") or None,
@@ -326,7 +341,7 @@ def _polish_loaded(model, script, mode: str, starts: list[PhaseStart], search: b
         try:
             r, what = _polish_phase(mode, client, bc, spec, opts, guess, labels, start, search)
             if not r.success:  # planned cold, as plan_cycle does: the polish never fails where that succeeds
-                c = _cold(mode, client, bc, spec, opts, guess, labels)
+                c = _cold(mode, client, bc, spec, opts, guess(), labels)
                 c.message = f"planned cold (the polish failed: {r.message}); {c.message}"
                 c.solve_time += r.solve_time
                 c.iterations += r.iterations

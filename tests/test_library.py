@@ -393,15 +393,19 @@ def test_polish_is_never_a_success_where_the_planner_fails(library, monkeypatch)
     from dataclasses import replace
 
     task = {"dig_x": 7.3, "truck_swing": 1.45}
-    real = library._load_task_script
+    real, real_fast = library._load_task_script, library._fast_task_script
+
+    def limited(script):
+        ph = list(script.phases)
+        ph[2] = replace(ph[2], limits=replace(ph[2].limits, clearance=5.0))
+        return replace(script, phases=tuple(ph))
 
     def impossible(t):
         script, text, files = real(t)
-        ph = list(script.phases)
-        ph[2] = replace(ph[2], limits=replace(ph[2].limits, clearance=5.0))
-        return replace(script, phases=tuple(ph)), text, files
+        return limited(script), text, files
 
-    monkeypatch.setattr(library, "_load_task_script", impossible)
+    monkeypatch.setattr(library, "_load_task_script", impossible)  # the full script (a cold start's via poses)
+    monkeypatch.setattr(library, "_fast_task_script", lambda t: limited(real_fast(t)))  # the query's and polish's
     cold = plan_cycle(library.model, impossible(library._task(task, None))[0], "min-time-direct")
     pol = library.query(**task, polish=True)
     assert not cold.phases[2].success
@@ -410,23 +414,53 @@ def test_polish_is_never_a_success_where_the_planner_fails(library, monkeypatch)
     assert pol.provenance["library"]["solved"][2]["solved"].startswith("min-time-direct cold")
 
 
+def _phase_problem(library, script, k, dig=None):
+    """(client, boundary conditions, script tf) of phase k of a task script, the payload from the dig result."""
+    from excavator_pin.cycle import phase_client
+    from excavator_pin.soil import SoilModel
+    from excavator_pin.spline import BoundaryConditions
+
+    spec, model = script.phases[k], library.model
+    payload = min(dig.swept_volume, model.bucket.capacity) * script.soil.gamma if k else 0.0
+    sm = SoilModel.for_bucket(script.soil, script.terrain, model.bucket)
+    client = phase_client(
+        model, spec.name, script, spec.start, spec.end, payload=payload, soil_model=sm, limits=spec.limits
+    )
+    return client, BoundaryConditions(spec.start, spec.end), spec.tf
+
+
+def _via_path(script, k):
+    sp = script.phases[k]
+    return np.vstack([sp.start, sp.via, sp.end]) if len(sp.via) else None
+
+
 def test_polish_that_fails_is_planned_cold(library, monkeypatch):
-    """A phase whose polish fails (here: made to fail) is planned cold as plan_cycle plans it, and says so."""
+    """A phase whose polish fails (here: made to fail) is planned cold as plan_cycle plans it, from the script's
+    via poses (read from the full task script, only now), and says so."""
     import excavator_pin.librarypolish as lp
 
     real = lp.solve_min_time_direct
 
     def failing(client, bc, tf, *, options=None, guess=None, x0=None, **kw):
         r = real(client, bc, tf, options=options, guess=guess, x0=x0, **kw)
-        if x0 is not None and kw.get("phase") == "lift":  # the polish (warm-started), not the cold plan
+        if x0 is not None and kw.get("phase") == "dig":  # the polish (warm-started), not the cold plan
             r.success, r.message = False, "SLSQP did not converge: test"
         return r
 
     monkeypatch.setattr(lp, "solve_min_time_direct", failing)
+    loads = []
+    real_load = library._load_task_script
+    monkeypatch.setattr(library, "_load_task_script", lambda t: loads.append(t) or real_load(t))
     r = library.query(dig_x=7.3, truck_swing=1.4, polish=True)
-    lift = r.phases[1]
-    assert r.success and "planned cold (the polish failed: SLSQP did not converge: test)" in lift.message
-    assert r.provenance["library"]["solved"][1]["solved"].startswith("min-time-direct cold")
+    dig = r.phases[0]
+    assert r.success and "planned cold (the polish failed: SLSQP did not converge: test)" in dig.message
+    assert r.provenance["library"]["solved"][0]["solved"].startswith("min-time-direct cold")
+    assert len(loads) == 1  # the full script, once, for the cold start's via poses
+    script = real_load(loads[0])[0]
+    via = _via_path(script, 0)
+    assert via is not None and len(via) > 2
+    cold = real(*_phase_problem(library, script, 0), options=script.options, guess=via)
+    assert dig.tf == pytest.approx(cold.tf, rel=1e-9) and dig.iterations > cold.iterations
 
 
 def test_build_stores_each_plans_bfgs_matrices(library):
@@ -796,6 +830,10 @@ def test_query_and_polish_run_with_the_planners_blas_threads(library, monkeypatc
     monkeypatch.setattr(lib_mod, "check_generated", watch(lib_mod.check_generated))  # the query's re-check
     monkeypatch.setattr(polish_mod, "cycle_energy", watch(polish_mod.cycle_energy))  # after the polish's last solve
     before = blas()
+    loads = []
+    real_load = library._load_task_script
+    monkeypatch.setattr(library, "_load_task_script", lambda t: loads.append(t) or real_load(t))
     library.query(dig_x=7.3, truck_swing=1.45, polish=True)
+    assert loads == []  # a polish that needs no cold start never reads the full script
     assert len(seen) == 5 and set(seen) == {library.script.options.blas_threads} == {1}
     assert blas() == before
