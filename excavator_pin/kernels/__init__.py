@@ -9,7 +9,9 @@ This package does them in compiled loops, one pass per sample, with the same
 formulas (and in the same order of operations where it matters) as the numpy
 reference in :mod:`excavator_pin.planar`, :func:`excavator_pin.model.planar_configuration`
 and :mod:`excavator_pin.dynamics`; ``tests/test_kernels.py`` checks them
-against it. Pinocchio keeps the tree's ``rnea`` and ``computeRNEADerivatives``.
+against it. The tree's value-only inverse dynamics is :mod:`.rnea` (all samples in one
+call, checked against ``pinocchio.rnea`` in ``tests/test_kernels_rnea.py``); Pinocchio keeps
+``computeRNEADerivatives``.
 
 Modules, in the order the data goes through them:
 
@@ -20,6 +22,7 @@ Modules, in the order the data goes through them:
 * :mod:`.planar`: planar kinematics and its Taylor series ("jets");
 * :mod:`.state`: the first kernel (checks, closed form, state, closure series);
 * :mod:`.assemble`: the last kernel (projection, hydraulic view, derivatives);
+* :mod:`.rnea`: the tree's inverse dynamics without derivatives (compiled on its first use);
 * this module: compiling them, once per process.
 
 It is the ground floor of the package: it imports nothing else from it, and
