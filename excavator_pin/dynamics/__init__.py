@@ -125,8 +125,9 @@ def inverse_dynamics_trajectory(
     The loop closure of all samples is solved in closed form and checked with
     the planar kinematics (a Newton polish with
     :func:`~excavator_pin.closure.close_loops` where a loop gap exceeds 1e-12 m);
-    per sample only Pinocchio's ``rnea`` (or ``computeRNEADerivatives`` and a
-    unit-payload ``rnea``) runs; the rest is done by the compiled kernels of
+    the tree's inverse dynamics is the compiled RNEA of :mod:`excavator_pin.kernels.rnea`
+    (with derivatives: Pinocchio's ``computeRNEADerivatives`` and a unit-payload
+    ``rnea`` per sample); the rest is done by the compiled kernels of
     :mod:`excavator_pin.kernels` (with ``EXCAVATOR_PIN_KERNELS=0`` in the
     environment: by the numpy reference, same results to round-off).
 
