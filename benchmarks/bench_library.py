@@ -9,12 +9,14 @@
    grid's box, none on a grid point. Per query and mode, in this process after a warm-up plan:
 
    * the query time of :meth:`MotionLibrary.query` (generation with the task's script and the dense
-     re-check of every constraint), measured in a pass of its own over the held-out tasks before
-     anything else runs on them: each task 3 times with the caches that hold per-task values emptied
-     before each call (the poses' inverse kinematics, the truck's placement check, the dig's client of
-     that grade: what a new task costs; :func:`_fresh`; the best of the 3 and the first alone), then the
-     best of 3 calls with those caches filled; CPU and wall times, the load average over the pass; and
-     the generator alone (parameters -> control points and durations);
+     re-check of every constraint), measured before anything else runs on the held-out tasks, in 3
+     passes over all of them, each task once per pass with the caches that hold per-task values emptied
+     before the call (the poses' inverse kinematics, the truck's placement check, the dig's client of
+     that grade: what a new task costs; :func:`_fresh`; a task's best pass and its first call alone;
+     passes, not 3 calls in a row, so that a few seconds in which this VM runs slow do not set all of a
+     task's calls), then 3 passes with those caches filled; CPU and wall times, the load average, and a
+     fixed numpy workload's CPU time before each pass (``query_reference_ms``: the machine's speed
+     beside the figures); and the generator alone (parameters -> control points and durations);
    * whether the generated motion already holds every limit on the re-check grid, and its largest ratio;
      the query with ``dense=True`` (the re-check on the grid the nearest plans needed): CPU time, verdict;
    * ``retime=True``: the phases that break a limit slowed down until every limit holds: time, whether
@@ -57,6 +59,7 @@ from excavator_pin.cycle import plan_cycle
 from excavator_pin.library import MotionLibrary
 from excavator_pin.librarybuild import LibraryError, build_library
 from excavator_pin.libraryspec import load_spec
+from excavator_pin.screening import blas_threads
 
 GRID = {
     "dig_x": [7.0, 7.3, 7.6],
@@ -137,39 +140,60 @@ def _fresh(lib: MotionLibrary) -> None:
         del lib._clients[key]
 
 
+#: the passes over the held-out tasks of the query timing (each task once per pass; its best pass counts)
+QUERY_PASSES = 3
+
+
+def _reference_ms() -> float:
+    """CPU time (ms) of a fixed single-threaded numpy workload (30 products of 120 x 120 matrices): how fast
+    the machine runs at that moment (this VM's speed drifts by up to 1.5x over seconds to minutes)."""
+    a = np.random.default_rng(0).standard_normal((120, 120))
+    with blas_threads(1):  # one thread, as the queries: no pool left spinning into the next figure
+        c = time.process_time()
+        for _ in range(30):
+            a @ a
+        return 1e3 * (time.process_time() - c)
+
+
 def _query_times(lib: MotionLibrary, queries: list[dict], mode: str) -> dict:
-    """Per held-out task (key: its parameters as JSON), CPU and wall times (s): ``first`` the first call after
-    :func:`_fresh` (one sample, as other jobs on the machine left it), ``new`` the best of 3 calls each after
-    :func:`_fresh` (what a new task costs, the other jobs' interference suppressed), ``best`` the best of 3
-    calls with the task's caches filled; None for a task refused (outside the hull)."""
-    out = {}
-    for q in queries:
-        new, new_cpu = [], []
-        for _ in range(3):
-            _fresh(lib)
-            t, c = time.perf_counter(), time.process_time()
-            try:
-                lib.query(**q, mode=mode)
-            except LibraryError:
-                break
-            new.append(time.perf_counter() - t)
-            new_cpu.append(time.process_time() - c)
-        if not new:
-            out[json.dumps(q, sort_keys=True)] = None
+    """Per held-out task (key: its parameters as JSON), CPU and wall times (s): ``first`` its call in the first
+    pass (after :func:`_fresh`), ``new`` the best of its :data:`QUERY_PASSES` calls, each after :func:`_fresh`
+    in a pass of its own over all tasks (what a new task costs; the passes are some seconds apart, so that a
+    stretch of seconds in which the machine runs slow does not set all of a task's calls), ``best`` likewise
+    with the task's caches filled; None for a task refused (outside the hull). ``reference_ms`` (key
+    ``"_reference"``): :func:`_reference_ms` before each pass, the machine's speed beside the figures."""
+    keys = [json.dumps(q, sort_keys=True) for q in queries]
+    new: dict = {k: [] for k in keys}
+    best: dict = {k: [] for k in keys}
+    refused: set = set()
+    reference = []
+    for fresh, into in ((True, new), (False, best)):
+        for _ in range(QUERY_PASSES):
+            reference.append(_reference_ms())
+            for k, q in zip(keys, queries):
+                if k in refused:
+                    continue
+                if fresh:
+                    _fresh(lib)
+                t, c = time.perf_counter(), time.process_time()
+                try:
+                    lib.query(**q, mode=mode)
+                except LibraryError:
+                    refused.add(k)
+                    continue
+                into[k].append((time.perf_counter() - t, time.process_time() - c))
+    out: dict = {"_reference": reference}
+    for k in keys:
+        if k in refused or not new[k]:
+            out[k] = None
             continue
-        times, cpus = [], []
-        for _ in range(3):
-            t, c = time.perf_counter(), time.process_time()
-            lib.query(**q, mode=mode)
-            times.append(time.perf_counter() - t)
-            cpus.append(time.process_time() - c)
-        out[json.dumps(q, sort_keys=True)] = {
-            "first_s": new[0],
-            "first_cpu_s": new_cpu[0],
-            "new_s": min(new),
-            "new_cpu_s": min(new_cpu),
-            "best_s": min(times),
-            "best_cpu_s": min(cpus),
+        out[k] = {
+            "first_s": new[k][0][0],
+            "first_cpu_s": new[k][0][1],
+            "new_s": min(w for w, _ in new[k]),
+            "new_cpu_s": min(c for _, c in new[k]),
+            "best_s": min(w for w, _ in best[k]),
+            "best_cpu_s": min(c for _, c in best[k]),
         }
     return out
 
@@ -190,7 +214,9 @@ def _query_only(lib: MotionLibrary, queries: list[dict], args) -> int:
             except LibraryError:
                 pass
         load0 = os.getloadavg()
-        rows = [r for r in _query_times(lib, queries, mode).values() if r is not None]
+        times = _query_times(lib, queries, mode)
+        reference = times.pop("_reference")
+        rows = [r for r in times.values() if r is not None]
         load1 = os.getloadavg()
         ms = {k: [1e3 * r[k] for r in rows] for k in ("new_cpu_s", "first_cpu_s", "best_cpu_s", "new_s")}
         m = {
@@ -200,6 +226,7 @@ def _query_only(lib: MotionLibrary, queries: list[dict], args) -> int:
             "best_cpu_ms": [statistics.median(ms["best_cpu_s"]), _pct(ms["best_cpu_s"], 95)],
             "new_wall_ms": [statistics.median(ms["new_s"]), _pct(ms["new_s"], 95)],
             "load_average": [load0, load1],
+            "reference_ms": reference,
             "rows": rows,
         }
         out["per_mode"][mode] = m
@@ -280,6 +307,7 @@ def main() -> int:
                 pass
         load_q0 = os.getloadavg()
         qtimes = _query_times(lib, queries, mode)
+        query_reference = qtimes.pop("_reference")
         load_q1 = os.getloadavg()
         for q in queries:
             try:  # a held-out task outside the hull of this mode's successful plans is refused, not generated
@@ -428,6 +456,7 @@ def main() -> int:
             "query_first_cpu_ms_p95": 1e3 * _pct([r["query_first_cpu_s"] for r in rows], 95),
             "query_first_cpu_ms_max": 1e3 * max(r["query_first_cpu_s"] for r in rows),
             "query_load_average": [load_q0, load_q1],
+            "query_reference_ms": query_reference,
             "query_dense_cpu_ms_median": 1e3 * statistics.median(r["query_dense_cpu_s"] for r in rows),
             "dense_feasible_fraction": sum(r["dense_success"] for r in rows) / len(rows),
             "generator_ms_median": 1e3 * statistics.median(r["generator_s"] for r in rows),
