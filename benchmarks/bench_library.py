@@ -203,7 +203,7 @@ def _query_only(lib: MotionLibrary, queries: list[dict], args) -> int:
     out = {"command": "python benchmarks/bench_library.py " + " ".join(sys.argv[1:]), "per_mode": {}}
     out["code"] = os.environ.get("BENCH_CODE", "the working tree")
     lines = [
-        "| mode | tasks | new task CPU (best of 3) median / p95 / max | first call CPU median / p95 "
+        "| mode | tasks | new task CPU (best of 3 passes) median / p95 / max | first call CPU median / p95 "
         "| caches filled CPU median / p95 | new task wall median / p95 |"
     ]
     lines.append("|---|---|---|---|---|---|")
@@ -444,7 +444,7 @@ def main() -> int:
             "query_cpu_ms_median": 1e3 * statistics.median(r["query_cpu_s"] for r in rows),
             "query_cpu_ms_p95": 1e3 * _pct([r["query_cpu_s"] for r in rows], 95),
             "query_cpu_ms_max": 1e3 * max(r["query_cpu_s"] for r in rows),
-            # a new task (after _fresh): the best of 3 calls and the first call alone, in the query pass of its own
+            # a new task (after _fresh): its best of 3 passes and its first call alone, in the query passes of their own
             "query_new_ms_median": 1e3 * statistics.median(r["query_new_s"] for r in rows),
             "query_new_ms_p95": 1e3 * _pct([r["query_new_s"] for r in rows], 95),
             "query_new_cpu_ms_median": 1e3 * statistics.median(r["query_new_cpu_s"] for r in rows),
@@ -490,7 +490,7 @@ def main() -> int:
         }
     table = [
         "| mode | plans (failed) | held-out tasks queried (refused: outside the hull) "
-        "| query CPU, a new task (best of 3): median / p95 / max (first call alone: p95; caches filled: median; "
+        "| query CPU, a new task (best of 3 passes): median / p95 / max (first call alone: p95; caches filled: median; "
         "wall: median / p95) "
         "| generator alone | feasible as generated | "
         "generated vs cold duration | retimed: feasible, vs cold duration median (max), CPU "
