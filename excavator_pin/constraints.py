@@ -38,6 +38,8 @@ in ``tau_a``, ``qa_dot`` and ``qa`` (cushioning). The planner chains them
 through ``tau_a(q, q_dot, q_ddot)`` like the Table-1 rows; ``swing_speed`` and
 the geometric rows stay. The Table-1 limits of :class:`Limits`
 (relief_pressure, max_total_flow, power_limit, flow_scale) do not apply then.
+Both hydraulic row sets are built in :mod:`excavator_pin.hydraulicrows`; this
+module assembles them with the dynamics and the geometric rows.
 
 In the dig, the soil force and the swept volume depend on the swing too
 (through the world-fixed terrain): ``d tau / d swing`` gets the force's direct
@@ -64,14 +66,13 @@ Stroke and swing-angle limits are kept by bounding the spline control points
 from __future__ import annotations
 
 import functools
-import itertools
 import logging
 
 import numpy as np
 
-from .circuit import actuator_flows, circuit_evaluation_lazy, function_of
 from .circuitspec import circuit_spec
 from .errors import ExcavatorPinError
+from .hydraulicrows import CIRCUIT_EXTRA, circuit_extra, circuit_flow_bounds, circuit_rows, table1_rows
 from .hydraulics import actuator_capacity, cylinder_pressures, pump_flows, total_power
 from .limits import Limits
 from .model import ExcavatorModel
@@ -84,31 +85,8 @@ __all__ = ["ExcavatorPhaseClient", "Limits"]
 
 log = logging.getLogger(__name__)
 
-#: the circuit's row kinds -> the client's constraint names
-_CIRCUIT_KINDS = {"pressure": "pressure", "flow": "flow", "torque": "pump_torque"}
-
-
-_SIGNS = np.array(list(itertools.product((0, 1), repeat=4)))  # 16 sign combinations
-_SUBSETS = np.array([s for s in itertools.product((0, 1), repeat=4) if any(s)], dtype=float)  # 15 subsets
-
 #: the outline kernel's absent derivative arrays (values only)
 _NO_DSTATE, _NO_DPTS = np.zeros((0, 6, 0)), np.zeros((0, 0, 2, 0))
-
-#: the entries of an evaluation's ``extra`` taken from the circuit's state record
-_CIRCUIT_EXTRA = ("p_head", "p_rod", "flow", "power_total", "pump_pressure", "pump_flow")
-
-
-def _circuit_extra(state) -> dict:
-    """The circuit's entries of ``extra`` from the state function of its evaluation."""
-    st = state()
-    return {
-        "p_head": st.p_head,
-        "p_rod": st.p_rod,
-        "flow": actuator_flows(st),
-        "power_total": st.hydraulic_power,
-        "pump_pressure": st.pump_pressure,
-        "pump_flow": st.pump_flow,
-    }
 
 
 def _truck_between(
@@ -244,7 +222,7 @@ class ExcavatorPhaseClient:
         """
         dq = np.asarray(q1, float) - np.asarray(q0, float)
         if self.hydraulics == "circuit":
-            area, share, total_flow = self._circuit_flow_bounds(dq)
+            area, share, total_flow = circuit_flow_bounds(self.model, self.work_mode, dq)
         else:
             Vr = self.model.swing.volume_per_radian
             area = np.where(dq >= 0, np.concatenate([[Vr], self.head]), np.concatenate([[Vr], self.rod]))
@@ -253,24 +231,6 @@ class ExcavatorPhaseClient:
         per[0] = max(per[0], abs(dq[0]) / self.limits.swing_speed)
         total = float(np.sum(np.abs(dq) * area) / total_flow)
         return max(float(np.max(per)), total)
-
-    def _circuit_flow_bounds(self, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-        """Per actuator moving by dq: least pump flow per unit rate (m^3/m, m^3/rad), its largest flow (m^3/s),
-        and all pumps' flow (m^3/s), from the circuit parameters."""
-        spec = circuit_spec(self.model)
-        qmax = spec.pump_flow_max(self.work_mode)
-        area, share = np.empty(4), np.empty(4)
-        for i in range(4):
-            f = function_of(i, float(dq[i]))
-            if i == 0:
-                area[i] = self.model.swing.volume_per_radian / spec.eta_motor
-            else:
-                c = self.model.cylinders[i - 1]
-                extend = dq[i] >= 0
-                rho = spec.regeneration.get(f, 0.0)
-                area[i] = c.head_area - rho * c.rod_area if extend else (1.0 - rho) * c.rod_area
-            share[i] = min(spec.spool_flow[f], len(spec.pumps[f]) * qmax)
-        return area, share, spec.pump_count * qmax
 
     # -- task -------------------------------------------------------------------------
     def _task(self, record: dict, swing: np.ndarray, derivatives: bool = True) -> PhaseTask:
@@ -328,9 +288,9 @@ class ExcavatorPhaseClient:
         na = self.na
         circ = None  # the circuit's state of this evaluation
         if self.hydraulics == "circuit":
-            cons, circ = self._circuit_rows(q, tau, v, derivatives)
+            cons, circ = circuit_rows(model, self.work_mode, L.reserve, q, tau, v, derivatives)
         else:
-            cons = self._table1_rows(tau, v)
+            cons = table1_rows(model, L, self.head, self.rod, self.flow_share, tau, v)
         d_v = np.zeros((M, 2, na))
         d_v[:, 0, 0], d_v[:, 1, 0] = 1.0 / L.swing_speed, -1.0 / L.swing_speed
         cons.append(
@@ -406,7 +366,7 @@ class ExcavatorPhaseClient:
             extra.update(p_head=p_head, p_rod=p_rod, flow=pump_flows(model, v), power_total=total_power(tau, v))
         else:  # the circuit's chamber pressures (back-pressure, friction), pump flows and pump power,
             # from its state record, built when first read (the optimiser reads the rows only)
-            extra.defer(_CIRCUIT_EXTRA, functools.partial(_circuit_extra, circ))
+            extra.defer(CIRCUIT_EXTRA, functools.partial(circuit_extra, circ))
         extra["power"] = tau * v
         return Evaluation(
             tau=tau,
@@ -418,121 +378,6 @@ class ExcavatorPhaseClient:
             extra=extra,
             between=between,
         )
-
-    # -- hydraulic rows -------------------------------------------------------------------
-    def _table1_rows(self, tau: np.ndarray, v: np.ndarray) -> list[Constraint]:
-        """The paper's Table-1 pressure / torque, flow, total-flow and power rows on (M, 4) efforts and rates."""
-        model, L, na = self.model, self.limits, self.na
-        M = tau.shape[0]
-        cons = []
-        # pressure / torque
-        P = L.relief_pressure
-        ratio = np.concatenate(
-            [
-                tau[:, 1:] / (P * self.head),
-                -tau[:, 1:] / (P * self.rod),
-                tau[:, :1] / L.swing_torque,
-                -tau[:, :1] / L.swing_torque,
-            ],
-            axis=1,
-        )
-        d_tau = np.zeros((M, 8, na))
-        for i in range(3):
-            d_tau[:, i, i + 1] = 1.0 / (P * self.head[i])
-            d_tau[:, 3 + i, i + 1] = -1.0 / (P * self.rod[i])
-        d_tau[:, 6, 0] = 1.0 / L.swing_torque
-        d_tau[:, 7, 0] = -1.0 / L.swing_torque
-        labels = [f"{c.name} head pressure" for c in model.cylinders] + [
-            f"{c.name} rod pressure" for c in model.cylinders
-        ]
-        cons.append(Constraint("pressure", ratio, d_tau=d_tau, labels=[*labels, "swing torque +", "swing torque -"]))
-        # flows: per actuator (both directions) and total (16 sign combinations)
-        Vr = model.swing.volume_per_radian
-        up = np.concatenate([[Vr], self.head])  # flow per unit rate, positive direction
-        down = np.concatenate([[Vr], self.rod])  # negative direction
-        ratio = np.concatenate([v * up / self.flow_share, -v * down / self.flow_share], axis=1)
-        d_v = np.zeros((M, 8, na))
-        for i in range(na):
-            d_v[:, i, i] = up[i] / self.flow_share[i]
-            d_v[:, na + i, i] = -down[i] / self.flow_share[i]
-        names = ["swing", *(c.name for c in model.cylinders)]
-        cons.append(
-            Constraint("flow", ratio, d_v=d_v, labels=[f"{n} flow +" for n in names] + [f"{n} flow -" for n in names])
-        )
-        coef = np.where(_SIGNS == 0, up, -down) / L.max_total_flow  # (16, na)
-        cons.append(
-            Constraint(
-                "total_flow", v @ coef.T, d_v=np.broadcast_to(coef, (M, 16, na)).copy(), labels=["pump flow"] * 16
-            )
-        )
-        # power (15 subsets)
-        pw = tau * v
-        cons.append(
-            Constraint(
-                "power",
-                pw @ _SUBSETS.T / L.power_limit,
-                d_tau=_SUBSETS[None] * v[:, None, :] / L.power_limit,
-                d_v=_SUBSETS[None] * tau[:, None, :] / L.power_limit,
-                labels=["hydraulic power"] * 15,
-            )
-        )
-        return cons
-
-    def _circuit_rows(self, q: np.ndarray, tau: np.ndarray, v: np.ndarray, derivatives: bool = True):
-        """The circuit model's rows (:func:`excavator_pin.circuit.circuit_constraints`), one constraint per kind.
-
-        Kinds: ``pressure`` (main relief on the load-sensing signal, port reliefs, swing relief), ``flow``
-        (spool flows, the pumps' flow by Hall's condition), ``pump_torque`` (the P-Q hyperbola of the shared
-        torque limit at the work mode's speed); with the cushioning's position derivative in ``d_q``.
-        Without ``derivatives`` the ratios only (the circuit's value-only path: the same values).
-
-        Returns:
-            (constraints, a function of no arguments returning the
-            :class:`~excavator_pin.circuit.CircuitState` of the same evaluation, built on its first call).
-        """
-        cc, state = circuit_evaluation_lazy(self.model, tau, v, self.work_mode, qa=q, derivatives=derivatives)
-        cons = []
-        for name, idx, labels, k in self._circuit_layout(cc.names, cc.kinds):
-            # the reserve: pressures and pump torque held at that fraction of their limits (ratio / reserve);
-            # k = 1 is skipped (the same numbers: x * 1.0 == x)
-            scaled = (lambda a: a) if k == 1.0 else (lambda a, k=k: k * a)
-            if not derivatives:
-                cons.append(Constraint(name, scaled(cc.ratios[:, idx]), labels=list(labels)))
-            else:
-                d_q = scaled(cc.d_dqa[:, idx])
-                cons.append(
-                    Constraint(
-                        name,
-                        scaled(cc.ratios[:, idx]),
-                        d_q=d_q if d_q.any() else None,
-                        d_v=scaled(cc.d_dqa_dot[:, idx]),
-                        d_tau=scaled(cc.d_dtau[:, idx]),
-                        labels=list(labels),
-                    )
-                )
-        return cons, state
-
-    def _circuit_layout(self, names: list[str], kinds: list[str]) -> list[tuple]:
-        """Per constraint of the circuit's rows: (name, row indices, labels, reserve factor); cached per layout."""
-        key = (tuple(names), tuple(kinds))
-        hit = getattr(self, "_circuit_rows_layout", None)
-        if hit is not None and hit[0] == key:
-            return hit[1]
-        unknown = sorted(set(kinds) - set(_CIRCUIT_KINDS))
-        if unknown:
-            raise ExcavatorPinError(f"circuit_constraints returned rows of unknown kinds {unknown}")
-        kinds_a = np.asarray(kinds)
-        out = []
-        for kind, name in _CIRCUIT_KINDS.items():
-            idx = np.flatnonzero(kinds_a == kind)
-            k = 1.0 / self.limits.reserve if kind in ("pressure", "torque") else 1.0
-            if idx.size:
-                labels = tuple(names[i] for i in idx)
-                if np.array_equal(idx, np.arange(idx[0], idx[-1] + 1)):  # contiguous: a view, not a copy
-                    idx = slice(int(idx[0]), int(idx[-1]) + 1)
-                out.append((name, idx, labels, k))
-        self._circuit_rows_layout = (key, out)
-        return out
 
     def _outline(self, state: np.ndarray, dstate: np.ndarray | None):
         """Outline points (M, K, 2) in the arm plane and d/dqa (M, K, 2, na), in one compiled pass
