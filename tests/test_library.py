@@ -1,25 +1,23 @@
-"""The motion library: spec and task scripts, a build killed with SIGKILL and resumed, the generator, polish.
+"""The motion library: spec and task scripts, a build killed with SIGKILL and resumed, the generator, the query.
 
-One small library (3 x 2 tasks, min-time-direct, one worker) is built by the command line in a module
-fixture, killed with SIGKILL after its first stored plan and run again; the other tests use it.
+One small library (3 x 2 tasks, min-time-direct, one worker) is built by the command line once per session
+(the ``library_built`` and ``motion_library`` fixtures of conftest.py, shared with test_librarypolish.py),
+killed with SIGKILL after its first stored plan and run again; the other tests use it.
 """
 
 from __future__ import annotations
 
 import json
-import signal
 import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import LIBRARY_SPEC, cli_command
 
-from excavator_pin.cycle import CycleResult, phase_client, plan_cycle
+from excavator_pin.cycle import CycleResult, phase_client
 from excavator_pin.errors import ExcavatorPinError
 from excavator_pin.kinematics import bucket_pose
-from excavator_pin.library import MotionLibrary
 from excavator_pin.librarybuild import INDEX, LibraryError, build_library, read_index
 from excavator_pin.libraryspec import (
     LibrarySpecError,
@@ -32,49 +30,6 @@ from excavator_pin.libraryspec import (
 from excavator_pin.model import load_model
 from excavator_pin.recheck import RATIO_TOL
 from excavator_pin.script import load_script
-
-SPEC = """modes = ["min-time-direct"]
-[grid]
-dig_x = [7.0, 7.3, 7.6]
-truck_swing = [1.3, 1.5708]
-"""
-
-
-def _cli(*args: str) -> list[str]:
-    return [sys.executable, "-m", "excavator_pin", *args]
-
-
-@pytest.fixture(scope="module")
-def built(tmp_path_factory):
-    """The library, built by the CLI, SIGKILLed after its first stored plan, and built again."""
-    d = tmp_path_factory.mktemp("library")
-    spec = d / "spec.toml"
-    spec.write_text(SPEC)
-    lib = d / "lib"
-    cmd = _cli("library", "build", str(spec), "--out", str(lib), "--workers", "1", "--no-fit")
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    t0 = time.monotonic()
-    index = lib / INDEX
-    while time.monotonic() - t0 < 120:
-        if index.is_file() and index.read_text().count("\n") >= 1:
-            break
-        if proc.poll() is not None:
-            break
-        time.sleep(0.05)
-    killed_mid_build = proc.poll() is None
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    lines_at_kill = index.read_text().count("\n") if index.is_file() else 0
-    rerun = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    return {"dir": d, "lib": lib, "spec": spec, "killed": killed_mid_build, "at_kill": lines_at_kill, "rerun": rerun}
-
-
-@pytest.fixture(scope="module")
-def library(built):
-    lib = MotionLibrary.load(built["lib"])
-    lib.fit()
-    return lib
-
 
 # -- spec and task scripts ---------------------------------------------------------------------------------
 
@@ -120,7 +75,7 @@ def test_build_where_every_plan_fails_exits_1_without_a_cost(tmp_path):
     spec.write_text('modes = ["min-time-direct"]\n[grid]\ndig_x = [10.3, 10.4]\n')
     lib = tmp_path / "lib"
     p = subprocess.run(
-        _cli("library", "build", str(spec), "--out", str(lib), "--workers", "1"),
+        cli_command("library", "build", str(spec), "--out", str(lib), "--workers", "1"),
         capture_output=True,
         text=True,
         timeout=300,
@@ -204,44 +159,44 @@ def test_task_script_edits_as_documented(tmp_path):
 # -- build: killed and resumed -----------------------------------------------------------------------------
 
 
-def test_build_resumes_after_sigkill(built):
-    assert built["killed"], "the build finished before it could be killed: the test did not test a kill"
-    assert 1 <= built["at_kill"] < 6
-    assert built["rerun"].returncode == 0, built["rerun"].stderr
-    assert f"{built['at_kill']} already done" in built["rerun"].stdout
-    lines = (built["lib"] / INDEX).read_text().splitlines()
+def test_build_resumes_after_sigkill(library_built):
+    assert library_built["killed"], "the build finished before it could be killed: the test did not test a kill"
+    assert 1 <= library_built["at_kill"] < 6
+    assert library_built["rerun"].returncode == 0, library_built["rerun"].stderr
+    assert f"{library_built['at_kill']} already done" in library_built["rerun"].stdout
+    lines = (library_built["lib"] / INDEX).read_text().splitlines()
     keys = [json.loads(line)["key"] for line in lines]
     assert len(keys) == 6 and len(set(keys)) == 6  # complete, no duplicates
-    spec = load_spec(built["spec"])
+    spec = load_spec(library_built["spec"])
     want = {
         Task("min-time-direct", x, 0.0, s, 6.0, "loam").key  # dig_depth 0: no grade
         for x in spec.grid["dig_x"]
         for s in spec.grid["truck_swing"]
     }
     assert set(keys) == want
-    entries, dropped = read_index(built["lib"])
+    entries, dropped = read_index(library_built["lib"])
     assert dropped == 0
     for e in entries.values():
-        r = CycleResult.load(built["lib"] / e["folder"])  # every entry loads
+        r = CycleResult.load(library_built["lib"] / e["folder"])  # every entry loads
         assert r.success == e["success"] and r.duration == pytest.approx(e["duration_s"])
-        assert (built["lib"] / e["folder"] / "script.toml").is_file()
-        assert json.loads((built["lib"] / e["folder"] / "result.json").read_text())["script"] == "script.toml"
-    folders = {p.name for p in (built["lib"] / "plans" / "min-time-direct").iterdir()}
+        assert (library_built["lib"] / e["folder"] / "script.toml").is_file()
+        assert json.loads((library_built["lib"] / e["folder"] / "result.json").read_text())["script"] == "script.toml"
+    folders = {p.name for p in (library_built["lib"] / "plans" / "min-time-direct").iterdir()}
     assert folders == {e["folder"].rsplit("/", 1)[-1] for e in entries.values()}  # no stray or staging folder
 
 
-def test_torn_index_line_and_unindexed_folder_recovered(built, tmp_path):
+def test_torn_index_line_and_unindexed_folder_recovered(library_built, tmp_path):
     """A kill during the index write (torn line) or before it (folder committed, no entry) loses nothing."""
     import shutil
 
     lib = tmp_path / "lib"
-    shutil.copytree(built["lib"], lib)
+    shutil.copytree(library_built["lib"], lib)
     text = (lib / INDEX).read_text()
     lines = text.splitlines(keepends=True)
     (lib / INDEX).write_text("".join(lines[:-1]) + lines[-1][:40])  # the last entry torn
     entries, dropped = read_index(lib)
     assert len(entries) == 5 and dropped == 1
-    rep = build_library(load_spec(built["spec"]), lib, workers=1)  # nothing to plan: no cluster is started
+    rep = build_library(load_spec(library_built["spec"]), lib, workers=1)  # nothing to plan: no cluster is started
     assert rep.recovered == 1 and rep.planned == 0 and rep.skipped == 6
     assert (lib / INDEX).read_text() == text  # rewritten whole, the same entries in the same order
     (lib / INDEX).write_text(text.replace(lines[2], '{"key": 1}\n'))
@@ -249,26 +204,26 @@ def test_torn_index_line_and_unindexed_folder_recovered(built, tmp_path):
         read_index(lib)
 
 
-def test_build_refuses_another_model_or_folder(built, tmp_path):
+def test_build_refuses_another_model_or_folder(library_built, tmp_path):
     (tmp_path / "x.txt").write_text("mine")
     with pytest.raises(LibraryError, match="not a motion library"):
-        build_library(load_spec(built["spec"]), tmp_path, workers=1)
+        build_library(load_spec(library_built["spec"]), tmp_path, workers=1)
     spec = tmp_path / "spec8.toml"
     models = Path(__file__).resolve().parents[1] / "models"
-    spec.write_text(f'model = "{models / "excavator_8t"}"\n' + SPEC)
+    spec.write_text(f'model = "{models / "excavator_8t"}"\n' + LIBRARY_SPEC)
     with pytest.raises(LibraryError, match="choose another --out"):
-        build_library(load_spec(spec), built["lib"], workers=1)
+        build_library(load_spec(spec), library_built["lib"], workers=1)
 
 
 # -- the generator -----------------------------------------------------------------------------------------
 
 
-def test_generator_reproduces_its_training_plans(library):
-    ok = [e for e in library.entries.values() if e["success"]]
-    assert len(ok) >= 5, [e["message"] for e in library.entries.values() if not e["success"]]
+def test_generator_reproduces_its_training_plans(motion_library):
+    ok = [e for e in motion_library.entries.values() if e["success"]]
+    assert len(ok) >= 5, [e["message"] for e in motion_library.entries.values() if not e["success"]]
     for e in ok:
         p = e["params"]
-        r = library.query(**{k: p[k] for k in ("dig_x", "dig_depth", "truck_swing", "truck_distance", "soil")})
+        r = motion_library.query(**{k: p[k] for k in ("dig_x", "dig_depth", "truck_swing", "truck_distance", "soil")})
         assert r.duration == pytest.approx(e["duration_s"], rel=1e-6)
         for ph, want in zip(r.phases, e["phases"]):
             assert np.allclose(ph.control_points, want["control_points"], atol=1e-6)
@@ -276,19 +231,19 @@ def test_generator_reproduces_its_training_plans(library):
         assert r.success, r.failure
 
 
-def test_generated_ratios_are_what_they_say(library):
+def test_generated_ratios_are_what_they_say(motion_library):
     """A query's efforts and ratios, recomputed from its samples by a fresh client, are the reported ones.
 
     Two tasks in turn: the second query's clients are the cached ones of the first with its own truck,
     payload and dump angles (MotionLibrary._client), and must evaluate like fresh ones."""
     for params in ({"dig_x": 7.3, "truck_swing": 1.4}, {"dig_x": 7.25, "truck_swing": 1.45}):
-        r = library.query(**params)
+        r = motion_library.query(**params)
         assert r.provenance["library"]["generated"] and r.provenance["library"]["query_time_s"] < 1.0
-        script, _, _ = library._load_task_script(library._task(params, None))
+        script, _, _ = motion_library._load_task_script(motion_library._task(params, None))
         payload = 0.0
         for spec, ph in zip(script.phases, r.phases):
             client = phase_client(
-                library.model, spec.name, script, spec.start, spec.end, payload=payload, limits=spec.limits
+                motion_library.model, spec.name, script, spec.start, spec.end, payload=payload, limits=spec.limits
             )
             ev = client.evaluate(ph.qa, ph.qa_dot, ph.qa_ddot, False)
             assert np.allclose(ev.tau, ph.tau_a, rtol=1e-9, atol=1e-6)
@@ -307,328 +262,53 @@ def test_generated_ratios_are_what_they_say(library):
                 assert ph.constraint_ratios[n] == pytest.approx(v, rel=1e-9, abs=1e-12)
             assert ph.success == all(v <= 1 + RATIO_TOL for v in worst.values())
             if spec.name == "dig":
-                payload = min(ph.swept_volume, library.model.bucket.capacity) * script.soil.gamma
+                payload = min(ph.swept_volume, motion_library.model.bucket.capacity) * script.soil.gamma
         assert np.allclose(r.phases[0].qa[0], script.phases[0].start) and np.allclose(
             r.phases[-1].qa[-1], script.phases[-1].end
         )
 
 
-def test_generated_motion_that_breaks_a_limit_says_so(library, monkeypatch):
-    g = library.fits[("min-time-direct", "loam")]
+def test_generated_motion_that_breaks_a_limit_says_so(motion_library, monkeypatch):
+    g = motion_library.fits[("min-time-direct", "loam")]
     real = g.predict
 
     def faster(p, ends):  # every phase 30 % shorter: faster than the optimum, so some limit must break
         return [(C, 0.7 * tf) for C, tf in real(p, ends)]
 
     monkeypatch.setattr(g, "predict", faster)
-    r = library.query(dig_x=7.3, truck_swing=1.5708)
+    r = motion_library.query(dig_x=7.3, truck_swing=1.5708)
     assert not r.success
     bad = [p for p in r.phases if not p.success]
     assert bad and all("constraint violated" in p.message and "generated" in p.message for p in bad)
     assert all(max(p.constraint_ratios.values()) > 1 + RATIO_TOL for p in bad)
 
 
-def test_query_outside_the_hull_is_refused(library):
+def test_query_outside_the_hull_is_refused(motion_library):
     with pytest.raises(LibraryError, match="outside the hull"):
-        library.query(dig_x=8.0, truck_swing=1.4)
+        motion_library.query(dig_x=8.0, truck_swing=1.4)
     with pytest.raises(LibraryError, match="truck_distance = 6.1 m: the library has only truck_distance = 6"):
-        library.query(dig_x=7.3, truck_swing=1.4, truck_distance=6.1)
+        motion_library.query(dig_x=7.3, truck_swing=1.4, truck_distance=6.1)
     with pytest.raises(LibraryError, match="dig_depth = 0.8 m: the library has no grade") as exc:
-        library.query(dig_x=7.3, truck_swing=1.4, dig_depth=0.8)
+        motion_library.query(dig_x=7.3, truck_swing=1.4, dig_depth=0.8)
     assert "0 m" not in str(exc.value)
     with pytest.raises(LibraryError, match="soils are not interpolated"):
-        library.query(dig_x=7.3, truck_swing=1.4, soil="clay")
+        motion_library.query(dig_x=7.3, truck_swing=1.4, soil="clay")
     with pytest.raises(LibraryError, match="give a value"):
-        library.query(truck_swing=1.4)
-    r = library.query(dig_x=7.65, truck_swing=1.4, extrapolate=True)
+        motion_library.query(truck_swing=1.4)
+    r = motion_library.query(dig_x=7.65, truck_swing=1.4, extrapolate=True)
     assert r.provenance["library"]["extrapolated"]
 
 
-def _dense_check(library, script, phases):
-    """An independent re-check of planned phases: each spline evaluated by the library's generator check on the
-    planner's re-check grid of the grid it was optimised on (the samples of its own PhaseResult), with a fresh
-    client of the task's script (payload chained from the dig)."""
-    from excavator_pin.librarycheck import check_generated
-    from excavator_pin.spline import SplineBasis
-
-    opts, payload, out = script.options, 0.0, []
-    for spec, p in zip(script.phases, phases):
-        client = phase_client(library.model, spec.name, script, spec.start, spec.end, payload=payload)
-        basis = SplineBasis(opts.control_points, opts.degree, np.linspace(0.0, 1.0, len(p.t)))
-        out.append(check_generated(client, spec.name, p.mode, p.control_points, p.tf, opts, basis))
-        if spec.name == "dig":
-            payload = min(p.swept_volume, library.model.bucket.capacity) * script.soil.gamma
-    return out
-
-
-def test_polish_returns_only_verified_results(library):
-    """Polished = the planner's verdict on a held-out task: a success holds every limit on its dense grid,
-    within 1 % of a cold plan's duration, and starts on the nearest plans' grid."""
-    task = {"dig_x": 7.3, "truck_swing": 1.45}
-    gen = library.query(**task)
-    pol = library.query(**task, polish=True)
-    rec = pol.provenance["library"]
-    assert rec["polished"] and not rec["generated"] and rec["generated_success"] == gen.success
-    assert [s["phase"] for s in rec["solved"]] == [p.phase for p in pol.phases]
-    assert all(s["solved"].startswith("min-time-direct from the library's motion") for s in rec["solved"])
-    script, _, _ = library._load_task_script(library._task(task, None))
-    cold = plan_cycle(library.model, script, "min-time-direct")
-    assert cold.success and pol.success
-    assert abs(pol.duration - cold.duration) <= 0.01 * cold.duration
-    M0 = script.options.samples
-    for p, c in zip(pol.phases, _dense_check(library, script, pol.phases)):
-        assert "generated" not in p.message  # the planner's own message, not the generator's
-        assert p.mode == "min-time-direct" and p.iterations > 0
-        # re-checked on dense_factor x its optimisation grid, at least the planner's base re-check grid
-        assert len(p.t) >= script.options.dense_factor * (M0 - 1) + 1
-        assert all(v <= 1 + RATIO_TOL for v in p.constraint_ratios.values())
-        assert c.success, c.message  # and so it is when checked again from its spline alone
-        for k, v in p.constraint_ratios.items():
-            assert c.constraint_ratios[k] == pytest.approx(v, rel=1e-6, abs=1e-9)
-
-
-def test_polish_is_never_a_success_where_the_planner_fails(library, monkeypatch):
-    """A task the cold planner cannot plan (here the dump's end pose breaks a clearance limit of 5 m, so the
-    planner refuses it for any duration) is not a polished success: the phase is planned cold, and fails."""
-    from dataclasses import replace
-
-    task = {"dig_x": 7.3, "truck_swing": 1.45}
-    real, real_fast = library._load_task_script, library._fast_task_script
-
-    def limited(script):
-        ph = list(script.phases)
-        ph[2] = replace(ph[2], limits=replace(ph[2].limits, clearance=5.0))
-        return replace(script, phases=tuple(ph))
-
-    def impossible(t):
-        script, text, files = real(t)
-        return limited(script), text, files
-
-    monkeypatch.setattr(library, "_load_task_script", impossible)  # the full script (a cold start's via poses)
-    monkeypatch.setattr(library, "_fast_task_script", lambda t: limited(real_fast(t)))  # the query's and polish's
-    cold = plan_cycle(library.model, impossible(library._task(task, None))[0], "min-time-direct")
-    pol = library.query(**task, polish=True)
-    assert not cold.phases[2].success
-    assert not pol.success and not pol.phases[2].success
-    assert pol.phases[2].message.startswith("planned cold (the polish failed")
-    assert pol.provenance["library"]["solved"][2]["solved"].startswith("min-time-direct cold")
-
-
-def _phase_problem(library, script, k, dig=None):
-    """(client, boundary conditions, script tf) of phase k of a task script, the payload from the dig result."""
-    from excavator_pin.cycle import phase_client
-    from excavator_pin.soil import SoilModel
-    from excavator_pin.spline import BoundaryConditions
-
-    spec, model = script.phases[k], library.model
-    payload = min(dig.swept_volume, model.bucket.capacity) * script.soil.gamma if k else 0.0
-    sm = SoilModel.for_bucket(script.soil, script.terrain, model.bucket)
-    client = phase_client(
-        model, spec.name, script, spec.start, spec.end, payload=payload, soil_model=sm, limits=spec.limits
-    )
-    return client, BoundaryConditions(spec.start, spec.end), spec.tf
-
-
-def _via_path(script, k):
-    sp = script.phases[k]
-    return np.vstack([sp.start, sp.via, sp.end]) if len(sp.via) else None
-
-
-def test_polish_that_fails_is_planned_cold(library, monkeypatch):
-    """A phase whose polish fails (here: made to fail) is planned cold as plan_cycle plans it, from the script's
-    via poses (read from the full task script, only now), and says so."""
-    import excavator_pin.librarypolish as lp
-
-    real = lp.solve_min_time_direct
-
-    def failing(client, bc, tf, *, options=None, guess=None, x0=None, **kw):
-        r = real(client, bc, tf, options=options, guess=guess, x0=x0, **kw)
-        if x0 is not None and kw.get("phase") == "dig":  # the polish (warm-started), not the cold plan
-            r.success, r.message = False, "SLSQP did not converge: test"
-        return r
-
-    monkeypatch.setattr(lp, "solve_min_time_direct", failing)
-    loads = []
-    real_load = library._load_task_script
-    monkeypatch.setattr(library, "_load_task_script", lambda t: loads.append(t) or real_load(t))
-    r = library.query(dig_x=7.3, truck_swing=1.4, polish=True)
-    dig = r.phases[0]
-    assert r.success and "planned cold (the polish failed: SLSQP did not converge: test)" in dig.message
-    assert r.provenance["library"]["solved"][0]["solved"].startswith("min-time-direct cold")
-    assert len(loads) == 1  # the full script, once, for the cold start's via poses
-    script = real_load(loads[0])[0]
-    via = _via_path(script, 0)
-    assert via is not None and len(via) > 2
-    cold = real(*_phase_problem(library, script, 0), options=script.options, guess=via)
-    assert dig.tf == pytest.approx(cold.tf, rel=1e-9) and dig.iterations > cold.iterations
-
-
-def test_build_stores_each_plans_bfgs_matrices(library):
-    """Every stored plan keeps, per phase, SLSQP's final BFGS matrix over the same variables (free control
-    points and tf): one size per phase across the library, positive definite, listed in its index entry."""
-    from excavator_pin.libraryindex import read_hessians
-    from excavator_pin.sqp import unpack
-
-    sizes = {}
-    for e in library.entries.values():
-        if not e["success"]:
-            continue
-        mats = read_hessians(library.folder / e["folder"])
-        for ph in e["phases"]:
-            n = np.asarray(ph["control_points"])[3:-3].size + 1
-            assert ph["hessians"] == ["min-time-direct"]
-            h = mats[(ph["phase"], "min-time-direct")]
-            assert len(h) == n * (n + 1) // 2
-            sizes.setdefault(ph["phase"], set()).add(len(h))
-            assert np.all(np.linalg.eigvalsh(unpack(h, n)) > 0)
-    assert sizes and all(len(v) == 1 for v in sizes.values())
-
-
-def test_polish_starts_from_the_nearest_plans_matrix(library, monkeypatch):
-    """A polish's start carries the nearest plan's matrix per phase (the mean of k with k_hessian = k; none for
-    the phases of HESSIAN_SKIP), and the polish from it says so and returns the planner's verified result."""
-    import excavator_pin.librarypolish as lp
-    from excavator_pin.sqp import pack, unpack
-
-    task = {"dig_x": 7.3, "truck_swing": 1.45}
-    t = library._task(task, None)
-    g, p = library._group(t, False)
-    script = library._load_task_script(t)[0]
-    ends = [(s.start, s.end) for s in script.phases]
-    gen = library.query(**task)
-    default = library._starts(g, p, ends, gen)
-    assert [not d.hessians for d in default] == [s.name in lp.HESSIAN_SKIP for s in script.phases]
-    monkeypatch.setattr(lp, "HESSIAN_SKIP", ())
-    near = g.nearest(p, 3)
-    mats = [library._matrices(g.keys[int(i)]) for i in near]
-    one = library._starts(g, p, ends, gen)
-    three = lp.polish_starts(g, p, ends, gen, library.entries, 3, matrices=library._matrices, k_hessian=3)
-    none = lp.polish_starts(g, p, ends, gen, library.entries, 3)
-    for j, spec in enumerate(script.phases):
-        key = (spec.name, "min-time-direct")
-        assert np.array_equal(one[j].hessians["min-time-direct"], mats[0][key])
-        n = np.asarray(gen.phases[j].control_points)[3:-3].size + 1
-        mean = sum(unpack(m[key], n) for m in mats) / 3
-        assert np.allclose(unpack(three[j].hessians["min-time-direct"], n), mean, rtol=1e-10, atol=1e-12)
-        assert np.allclose(three[j].hessians["min-time-direct"], pack(mean))
-        assert none[j].hessians == {}
-    pol = library.query(**task, polish=True)
-    assert pol.success
-    assert all(
-        "SLSQP started from the nearest plans' BFGS matrix" in s["solved"] for s in pol.provenance["library"]["solved"]
-    )
-    cold = plan_cycle(library.model, script, "min-time-direct")
-    assert abs(pol.duration - cold.duration) <= 0.01 * cold.duration
-    for c in _dense_check(library, script, pol.phases):
-        assert c.success, c.message  # verified again from its spline alone
-
-
-def test_library_without_matrices_still_loads_and_polishes(built, tmp_path):
-    """A library built before the matrices were stored (no hessians.npz, no "hessians" in its index) loads,
-    fits and polishes from the identity, exactly as a polish told to use no matrix."""
-    import shutil
-
-    import excavator_pin.librarypolish as lp
-
-    old = tmp_path / "old"
-    shutil.copytree(built["lib"], old)
-    for f in old.rglob("hessians.npz"):
-        f.unlink()
-    lines = []
-    for line in (old / INDEX).read_text().splitlines():
-        e = json.loads(line)
-        for ph in e.get("phases") or []:
-            ph.pop("hessians", None)
-        lines.append(json.dumps(e))
-    (old / INDEX).write_text("\n".join(lines) + "\n")
-    for f in old.rglob("entry.json"):
-        e = json.loads(f.read_text())
-        for ph in e.get("phases") or []:
-            ph.pop("hessians", None)
-        f.write_text(json.dumps(e))
-    lib = MotionLibrary.load(old)
-    lib.fit()
-    task = {"dig_x": 7.3, "truck_swing": 1.45}
-    pol = lib.query(**task, polish=True)
-    assert pol.success and all("BFGS" not in s["solved"] for s in pol.provenance["library"]["solved"])
-    assert all(lib._matrices(k) == {} for k in lib.entries)
-    k, lp.HESSIAN_NEIGHBOURS = lp.HESSIAN_NEIGHBOURS, 0
-    try:
-        ident = MotionLibrary.load(built["lib"])
-        ident.fit()
-        same = ident.query(**task, polish=True)
-    finally:
-        lp.HESSIAN_NEIGHBOURS = k
-    assert same.duration == pol.duration
-    assert [p.iterations for p in same.phases] == [p.iterations for p in pol.phases]
-
-
-def test_min_time_polish_says_what_it_solved(library):
-    """min-time: the polish is the direct formulation's, labelled min-time-direct (line search not run);
-    search=True runs min-time's line search below it, never longer."""
-    from excavator_pin.librarypolish import polish_cycle
-
-    task = library._task({"dig_x": 7.3, "truck_swing": 1.45}, None)
-    g, p = library._group(task, False)
-    script = library._load_task_script(task)[0]
-    ends = [(s.start, s.end) for s in script.phases]
-    gen = library._recheck(task, library._fast_task_script(task), g.predict(p, ends))
-    starts = library._starts(g, p, ends, gen)
-    quick = polish_cycle(library.model, script, "min-time", starts)
-    assert quick.mode == "min-time-direct" and quick.success
-    for ph, s in zip(quick.phases, quick._polish):
-        assert ph.mode == "min-time-direct" and "line search below it not run" in ph.message
-        assert "line search not run" in s["solved"]
-    full = polish_cycle(library.model, script, "min-time", starts[:1] + starts[1:], search=True)
-    assert full.mode == "min-time" and full.success
-    for a, b in zip(quick.phases, full.phases):
-        assert b.mode == "min-time" and b.tf <= a.tf * (1 + 1e-9)
-
-
-def test_min_time_polish_starts_from_the_direct_plans_where_the_library_has_them(library, monkeypatch):
-    """A min-time polish (the direct formulation) starts from the min-time-direct group's generated motion, grids
-    and matrices when that group covers the task, keeping the min-time plans' shapes for the shorter-duration
-    check; without it, or outside its hull, from the min-time group's own."""
-    import dataclasses
-
-    from excavator_pin.libraryfit import PhaseFit
-
-    d = library.fits[("min-time-direct", "loam")]
-    # a stand-in min-time group: the same plans with every phase's mean feature shifted (other motions)
-    shifted = {n: PhaseFit(f.mean + 1e-3, f.axes, f.params, f.coeffs, f.explained) for n, f in d.phases.items()}
-    mt = dataclasses.replace(d, mode="min-time", phases=shifted)
-    monkeypatch.setitem(library.fits, ("min-time", "loam"), mt)
-    task = dataclasses.replace(library._task({"dig_x": 7.3, "truck_swing": 1.45}, None), mode="min-time")
-    p = np.array([getattr(task, a) for a in mt.axes])
-    script = library._fast_task_script(task)
-    ends = [(s.start, s.end) for s in script.phases]
-    gen = library._recheck(task, script, mt.predict(p, ends))
-    starts, start_mode = library._polish_starts(task, mt, p, ends, gen)
-    assert start_mode == "min-time-direct"
-    own = library._starts(mt, p, ends, gen)
-    for s, (C, tf), o, ph in zip(starts, d.predict(p, ends), own, gen.phases):
-        assert np.array_equal(s.control_points, C) and s.tf == tf
-        assert not np.allclose(s.control_points, ph.control_points)  # not the min-time group's motion
-        assert s.source == "the library's min-time-direct motion"
-        assert all(np.array_equal(a[0], b[0]) for a, b in zip(s.neighbours, o.neighbours))
-    # outside the direct group's hull (or without it): the min-time group's own start
-    monkeypatch.setattr(type(d), "contains", lambda self, x, tol=1e-9: self is not d)
-    starts, start_mode = library._polish_starts(task, mt, p, ends, gen)
-    assert start_mode == "min-time" and all(s.source is None for s in starts)
-    for s, ph in zip(starts, gen.phases):
-        assert np.array_equal(s.control_points, ph.control_points)
-
-
-def test_query_recheck_is_the_planners(library):
+def test_query_recheck_is_the_planners(motion_library):
     """The query's check (check_generated) of a planned phase on the planner's own re-check grid (dense_factor
     times the grid it optimised on, refined or not) gives the planner's ratios and verdict."""
     from excavator_pin.librarycheck import check_generated
     from excavator_pin.planner import solve_min_time_direct
     from excavator_pin.spline import BoundaryConditions, SplineBasis
 
-    script = library.script
+    script = motion_library.script
     spec = script.phases[1]  # the lift: refined to 61 samples with the default script
-    client = phase_client(library.model, spec.name, script, spec.start, spec.end, payload=1500.0)
+    client = phase_client(motion_library.model, spec.name, script, spec.start, spec.end, payload=1500.0)
     r = solve_min_time_direct(client, BoundaryConditions(spec.start, spec.end), spec.tf, options=script.options)
     assert r.success and len(r.t) > script.options.dense_factor * (script.options.samples - 1) + 1  # refined
     basis = SplineBasis(script.options.control_points, script.options.degree, np.linspace(0.0, 1.0, len(r.t)))
@@ -640,18 +320,18 @@ def test_query_recheck_is_the_planners(library):
     assert c.objective == pytest.approx(r.objective, rel=1e-9)
 
 
-def test_dense_query_checks_on_the_grid_the_plans_needed(library):
+def test_dense_query_checks_on_the_grid_the_plans_needed(motion_library):
     """dense=True re-checks each phase on the planner's re-check grid of the finest grid its nearest training
     plans ended on (the default: the base re-check grid); the motion itself is the same."""
     task = {"dig_x": 7.3, "truck_swing": 1.45}
-    base = library.query(**task)
-    dense = library.query(**task, dense=True)
-    t = library._task(task, None)
-    g, p = library._group(t, False)
+    base = motion_library.query(**task)
+    dense = motion_library.query(**task, dense=True)
+    t = motion_library._task(task, None)
+    g, p = motion_library._group(t, False)
     near = g.nearest(p, 3)
-    opts = library.script.options
+    opts = motion_library.script.options
     for k, (a, b) in enumerate(zip(base.phases, dense.phases)):
-        M = max([library.entries[g.keys[int(i)]]["phases"][k]["samples"] for i in near] + [opts.samples])
+        M = max([motion_library.entries[g.keys[int(i)]]["phases"][k]["samples"] for i in near] + [opts.samples])
         assert len(a.t) == opts.dense_factor * (opts.samples - 1) + 1
         assert len(b.t) == opts.dense_factor * (M - 1) + 1
         assert np.array_equal(a.control_points, b.control_points) and a.tf == b.tf
@@ -663,12 +343,12 @@ def test_dense_query_checks_on_the_grid_the_plans_needed(library):
                 assert b.constraint_ratios[name] >= v - 1e-12, name
 
 
-def test_joint_interpolator_predicts_each_phase(library):
+def test_joint_interpolator_predicts_each_phase(motion_library):
     """One interpolator of all phases' PCA coefficients gives what each phase's own interpolator gives."""
     from excavator_pin.libraryfit import greville, reconstruct
 
-    g = library.fits[("min-time-direct", "loam")]
-    script = library.script
+    g = motion_library.fits[("min-time-direct", "loam")]
+    script = motion_library.script
     ends = [(s.start, s.end) for s in script.phases]
     for p in ([7.1, 1.35], [7.45, 1.52]):
         joint = g.predict(np.array(p), ends)
@@ -681,13 +361,13 @@ def test_joint_interpolator_predicts_each_phase(library):
 # -- the query command -------------------------------------------------------------------------------------
 
 
-def test_cli_query_writes_a_plan_folder_with_its_script(built, library, tmp_path):
+def test_cli_query_writes_a_plan_folder_with_its_script(library_built, motion_library, tmp_path):
     out = tmp_path / "q"
     p = subprocess.run(
-        _cli(
+        cli_command(
             "library",
             "query",
-            str(built["lib"]),
+            str(library_built["lib"]),
             "--dig-x",
             "7.3",
             "--truck-swing",
@@ -701,27 +381,35 @@ def test_cli_query_writes_a_plan_folder_with_its_script(built, library, tmp_path
         timeout=120,
     )
     assert p.returncode == 0, p.stderr
-    opts = library.script.options
+    opts = motion_library.script.options
     assert f"with the {opts.dense_factor * (opts.samples - 1) + 1}-sample re-check (the first" in p.stdout, p.stdout
     r = CycleResult.load(out)
     assert r.success and r.provenance["library"]["task"]["dig_x"] == 7.3
     summary = json.loads((out / "result.json").read_text())
     assert summary["script"] == "script.toml"
-    s = load_script(library.model, out / summary["script"])  # the same task can be planned cold from it
-    assert bucket_pose(library.model, s.phases[0].start).x == pytest.approx(7.3, abs=1e-6)
+    s = load_script(motion_library.model, out / summary["script"])  # the same task can be planned cold from it
+    assert bucket_pose(motion_library.model, s.phases[0].start).x == pytest.approx(7.3, abs=1e-6)
     # the task's script is recorded with its SHA-256, so an edited script.toml is told apart (simulate)
     from excavator_pin.errors import ExcavatorPinError
     from excavator_pin.provenance import file_sha256
     from excavator_pin.simplan import plan_script
 
     assert r.provenance["script"]["sha256"] == file_sha256(out / "script.toml")
-    assert plan_script(library.model, r, out).path is not None
+    assert plan_script(motion_library.model, r, out).path is not None
     (out / "script.toml").write_text((out / "script.toml").read_text() + "\n# edited\n")
     with pytest.raises(ExcavatorPinError, match="script"):
-        plan_script(library.model, r, out)
+        plan_script(motion_library.model, r, out)
     bad = subprocess.run(
-        _cli(
-            "library", "query", str(built["lib"]), "--dig-x", "9", "--truck-swing", "1.4", "--out", str(tmp_path / "r")
+        cli_command(
+            "library",
+            "query",
+            str(library_built["lib"]),
+            "--dig-x",
+            "9",
+            "--truck-swing",
+            "1.4",
+            "--out",
+            str(tmp_path / "r"),
         ),
         capture_output=True,
         text=True,
@@ -730,12 +418,12 @@ def test_cli_query_writes_a_plan_folder_with_its_script(built, library, tmp_path
     assert bad.returncode == 2 and "outside the hull" in bad.stderr and not (tmp_path / "r").exists()
 
 
-def test_retime_slows_a_breaking_phase_down_until_it_holds(library, monkeypatch):
-    g = library.fits[("min-time-direct", "loam")]
+def test_retime_slows_a_breaking_phase_down_until_it_holds(motion_library, monkeypatch):
+    g = motion_library.fits[("min-time-direct", "loam")]
     real = g.predict
     monkeypatch.setattr(g, "predict", lambda p, ends: [(C, 0.97 * tf) for C, tf in real(p, ends)])
-    raw = library.query(dig_x=7.3, truck_swing=1.5708)
-    fixed = library.query(dig_x=7.3, truck_swing=1.5708, retime=True)
+    raw = motion_library.query(dig_x=7.3, truck_swing=1.5708)
+    fixed = motion_library.query(dig_x=7.3, truck_swing=1.5708, retime=True)
     assert not raw.success and fixed.success
     factors = fixed.provenance["library"]["retimed"]
     assert factors  # the phases that broke a limit, with their factors
@@ -757,7 +445,7 @@ def test_retime_slows_a_breaking_phase_down_until_it_holds(library, monkeypatch)
                     (C, (f if j == i else 0.97) * tf) for j, (C, tf) in enumerate(real(p, ends))
                 ],
             )
-            assert not library.query(dig_x=7.3, truck_swing=1.5708).phases[i].success
+            assert not motion_library.query(dig_x=7.3, truck_swing=1.5708).phases[i].success
 
 
 @pytest.mark.parametrize(
@@ -768,11 +456,11 @@ def test_retime_slows_a_breaking_phase_down_until_it_holds(library, monkeypatch)
         {"dig_x": 7.6, "truck_swing": -2.9, "soil": "clay"},
     ],
 )
-def test_fast_task_script_is_what_load_script_gives(library, params):
+def test_fast_task_script_is_what_load_script_gives(motion_library, params):
     """The query's in-memory task script equals load_script of the task's TOML (poses, truck, soil, limits)."""
-    task = library._task(params, None)
-    fast = library._fast_task_script(task)
-    slow = library._load_task_script(task)[0]
+    task = motion_library._task(params, None)
+    fast = motion_library._fast_task_script(task)
+    slow = motion_library._load_task_script(task)[0]
     for a, b in zip(fast.phases, slow.phases):
         assert a.name == b.name and a.tf == b.tf and a.limits == b.limits
         assert np.allclose(a.start, b.start, atol=1e-9) and np.allclose(a.end, b.end, atol=1e-9)
@@ -780,60 +468,28 @@ def test_fast_task_script_is_what_load_script_gives(library, params):
     assert fast.limits == slow.limits and fast.terrain.to_dict() == slow.terrain.to_dict()
 
 
-def test_fast_task_script_refuses_what_load_script_refuses(library):
-    far = library._task({"dig_x": 7.3, "truck_swing": 1.4, "truck_distance": 7.5}, None)
+def test_fast_task_script_refuses_what_load_script_refuses(motion_library):
+    far = motion_library._task({"dig_x": 7.3, "truck_swing": 1.4, "truck_distance": 7.5}, None)
     with pytest.raises(LibraryError, match="unreachable pose"):
-        library._fast_task_script(far)
+        motion_library._fast_task_script(far)
     with pytest.raises(ExcavatorPinError, match="unreachable pose"):
-        library._load_task_script(far)
-    near = library._task({"dig_x": 7.3, "truck_swing": 1.4, "truck_distance": 2.0}, None)
+        motion_library._load_task_script(far)
+    near = motion_library._task({"dig_x": 7.3, "truck_swing": 1.4, "truck_distance": 2.0}, None)
     with pytest.raises(ExcavatorPinError):
-        library._load_task_script(near)
+        motion_library._load_task_script(near)
     with pytest.raises(LibraryError, match=r"\[truck\]|unreachable"):
-        library._fast_task_script(near)
+        motion_library._fast_task_script(near)
 
 
-def test_no_grade_is_none_not_0_and_old_indexes_still_read(built, library):
+def test_no_grade_is_none_not_0_and_old_indexes_still_read(library_built, motion_library):
     """A library without a grade shows dig_depth null / none (0.0 is only the key's placeholder)."""
-    entries, _ = read_index(built["lib"])
+    entries, _ = read_index(library_built["lib"])
     assert entries and all(e["params"]["dig_depth"] is None for e in entries.values())
     e = next(iter(entries.values()))
-    assert "dig_depth = none" in (built["lib"] / e["folder"] / "script.toml").read_text()
-    r = library.query(dig_x=7.3, truck_swing=1.4)
+    assert "dig_depth = none" in (library_built["lib"] / e["folder"] / "script.toml").read_text()
+    r = motion_library.query(dig_x=7.3, truck_swing=1.4)
     assert r.provenance["library"]["task"]["dig_depth"] is None
-    fit = json.loads((built["lib"] / "fit" / "fit.json").read_text())
+    fit = json.loads((library_built["lib"] / "fit" / "fit.json").read_text())
     assert all(g["fixed"]["dig_depth"] is None for g in fit["groups"])
     old = {**e, "params": {**e["params"], "dig_depth": 0.0}}  # an index written before: the same task and key
     assert Task.from_entry(old) == Task.from_entry(e) and Task.from_entry(old).key == e["key"]
-
-
-def test_query_and_polish_run_with_the_planners_blas_threads(library, monkeypatch):
-    """A query (and its polish) runs with ``[options] blas_threads`` BLAS threads (1 by default) from start to end,
-    the re-check between the solves included, and gives the process its own setting back afterwards."""
-    from threadpoolctl import threadpool_info
-
-    import excavator_pin.library as lib_mod
-    import excavator_pin.librarypolish as polish_mod
-
-    def blas():
-        return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
-
-    seen: list[int] = []
-
-    def watch(fn):
-        def wrapped(*a, **kw):
-            seen.append(max(blas()))
-            return fn(*a, **kw)
-
-        return wrapped
-
-    monkeypatch.setattr(lib_mod, "check_generated", watch(lib_mod.check_generated))  # the query's re-check
-    monkeypatch.setattr(polish_mod, "cycle_energy", watch(polish_mod.cycle_energy))  # after the polish's last solve
-    before = blas()
-    loads = []
-    real_load = library._load_task_script
-    monkeypatch.setattr(library, "_load_task_script", lambda t: loads.append(t) or real_load(t))
-    library.query(dig_x=7.3, truck_swing=1.45, polish=True)
-    assert loads == []  # a polish that needs no cold start never reads the full script
-    assert len(seen) == 5 and set(seen) == {library.script.options.blas_threads} == {1}
-    assert blas() == before
