@@ -380,6 +380,9 @@ def plan_cycle(
     Returns:
         The :class:`CycleResult` (``success`` False, with each phase's message,
         when a phase fails).
+
+    The whole cycle runs with ``script.options.blas_threads`` BLAS threads (1 by default; 0 leaves the
+    process's setting alone), restored afterwards.
     """
     if mode not in MODES:
         raise ExcavatorPinError(f"mode must be one of {MODES}, got {mode!r}")

@@ -281,7 +281,8 @@ class MotionLibrary:
             A :class:`~excavator_pin.cycle.CycleResult`. Generated: each phase's ``success`` says whether
             every constraint holds on the dense re-check grid, its message names a violated limit;
             ``provenance["library"]`` records the task, the query time and whether it was polished.
-            The task's script text is :meth:`task_script`; :meth:`save` writes both.
+            The task's script text is :meth:`task_script`; :meth:`save` writes both. The query runs with
+            the base script's ``[options] blas_threads`` BLAS threads (1 by default), restored afterwards.
 
         Raises:
             LibraryError: unknown mode or soil, parameters outside the hull (without ``extrapolate``),
