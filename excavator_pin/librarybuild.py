@@ -57,6 +57,8 @@ __all__ = ["BuildReport", "LibraryError", "build_library", "read_index"]
 log = logging.getLogger(__name__)
 
 MANIFEST = "library.json"
+#: s to connect to a ``--scheduler`` and read its handshake
+SCHEDULER_TIMEOUT_S = 20.0
 #: what a task folder holds (an older folder without marker may hold only these)
 PLAN_FOLDER_FILES = (
     "result.json",
@@ -214,6 +216,19 @@ def _model_files(model) -> dict[str, bytes]:
     return files
 
 
+def _script_data(text) -> dict | None:
+    """A base script's TOML tables, without its comment header (which names the first mode and the source
+    path: neither changes what is planned, so adding a mode or moving the package keeps the library)."""
+    try:
+        import tomllib
+    except ImportError:  # pragma: no cover - Python 3.10
+        import tomli as tomllib
+    try:
+        return tomllib.loads(text)
+    except (TypeError, AttributeError, ValueError):  # (TOMLDecodeError is a ValueError)
+        return None
+
+
 def _prepare(libdir: Path, spec: LibrarySpec):
     """Create or check LIBDIR; returns (model, base script, manifest)."""
     from .libraryspec import base_script, resolve_grid
@@ -245,11 +260,12 @@ def _prepare(libdir: Path, spec: LibrarySpec):
     base_task = Task(spec.modes[0], *(base[k] if base[k] is not None else 0.0 for k in GRID_KEYS))
     text, files = task_script(model, script, base_poses(model, script), base_task, base)
     base_text = text.replace("one task of a motion library", "the base of a motion library", 1)
-    if old is not None and old.get("base_script", {}).get("text") != base_text:
+    if old is not None and _script_data(old.get("base_script", {}).get("text")) != _script_data(base_text):
         raise LibraryError(
             f"--out {libdir}: was built from another base script ({old.get('base_script', {}).get('source')}); "
             f"this spec's is {script.path}: choose another --out"
         )
+    source = str(old.get("base_script", {}).get("source")) if old is not None else str(script.path)
     libdir.mkdir(parents=True, exist_ok=True)
     if old is None:
         mfolder = libdir / "model"
@@ -270,7 +286,7 @@ def _prepare(libdir: Path, spec: LibrarySpec):
         "grid": grid,
         "base": base,
         "model": {"name": model.name, "folder": str((libdir / "model").resolve()), "sha256": sha},
-        "base_script": {"source": str(script.path), "text": base_text},
+        "base_script": {"source": source, "text": base_text},
     }
     write_json(manifest_path, manifest)
     return model, script, manifest
@@ -357,6 +373,50 @@ def _store(libdir: Path, task: Task, res: dict, script_text: str, files: dict, m
     return entry
 
 
+def check_scheduler_address(scheduler: str) -> None:
+    """Refuse a ``--scheduler`` that is not a Dask address (``tcp://host:port``, ``host:port``, ``tls://...``)."""
+    from distributed.comm import registry
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    try:
+        scheme, loc = parse_address(scheduler)
+        registry.get_backend(scheme)
+        if scheme in ("tcp", "tls"):
+            parse_host_port(loc)
+    except (ValueError, TypeError) as exc:
+        raise LibraryError(
+            f"--scheduler {scheduler!r}: expected a Dask scheduler address such as tcp://host:8786 ({exc})"
+        ) from None
+
+
+def _probe_scheduler(scheduler: str, timeout: float) -> None:
+    """Connect to ``scheduler`` and read its handshake within ``timeout`` s (Dask's own connect waits for the
+    handshake of a server that does not speak its protocol forever, or reads its bytes as a frame length)."""
+    import asyncio
+
+    from distributed.comm import connect
+
+    async def probe() -> None:
+        comm = await connect(scheduler, timeout=timeout)
+        await comm.close()
+
+    what = f"--scheduler {scheduler}"
+    try:
+        asyncio.run(asyncio.wait_for(probe(), timeout))
+    except (TimeoutError, asyncio.TimeoutError):
+        raise LibraryError(
+            f"{what}: no Dask scheduler answered there within {timeout:g} s (is it the scheduler's port, e.g. 8786, "
+            "not its dashboard's 8787?)"
+        ) from None
+    except OSError as exc:
+        raise LibraryError(f"{what}: cannot connect to a Dask scheduler there ({exc})") from None
+    except (ValueError, TypeError, MemoryError, EOFError, KeyError, AttributeError) as exc:
+        got = "its reply is not a Dask message" if isinstance(exc, MemoryError) else f"{type(exc).__name__}: {exc}"
+        raise LibraryError(
+            f"{what}: the server there does not speak Dask's protocol ({got}; is it the scheduler's port, e.g. 8786?)"
+        ) from None
+
+
 def _cluster(workers: int, scheduler: str | None):
     """A Dask client: of the cluster at ``scheduler``, or of a new LocalCluster (returned too, to close)."""
     from distributed import Client, LocalCluster
@@ -364,10 +424,21 @@ def _cluster(workers: int, scheduler: str | None):
     if not log.isEnabledFor(logging.INFO):  # distributed sets its own loggers to INFO when imported
         logging.getLogger("distributed").setLevel(logging.ERROR)
     if scheduler:
+        check_scheduler_address(scheduler)
+        _probe_scheduler(scheduler, SCHEDULER_TIMEOUT_S)
         try:
-            return Client(scheduler, timeout="20s"), None
+            client = Client(scheduler, timeout=f"{SCHEDULER_TIMEOUT_S:g}s")
         except (OSError, TimeoutError) as exc:
             raise LibraryError(f"--scheduler {scheduler}: cannot connect to a Dask scheduler there ({exc})") from None
+        try:
+            client.wait_for_workers(1, timeout=SCHEDULER_TIMEOUT_S)
+        except (TimeoutError, OSError):
+            client.close()
+            raise LibraryError(
+                f"--scheduler {scheduler}: the scheduler has no workers (none joined within {SCHEDULER_TIMEOUT_S:g} "
+                f"s; start them with: dask worker {scheduler} --nthreads 1)"
+            ) from None
+        return client, None
     try:
         cluster = LocalCluster(
             n_workers=workers,
@@ -409,6 +480,8 @@ def build_library(
     """
     if workers < 1:
         raise LibraryError(f"--workers: expected a whole number >= 1, got {workers}")
+    if scheduler:
+        check_scheduler_address(scheduler)  # before LIBDIR is made
     libdir = Path(libdir)
     model, script, manifest = _prepare(libdir, spec)
     rep = BuildReport(libdir)
