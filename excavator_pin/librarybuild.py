@@ -140,7 +140,7 @@ class BuildReport:
         worker's first plan (its warm-up: imports, the numba kernels loaded or compiled), which is in
         warmup_wall_s / warmup_cpu_s (also only if it succeeded: a failed plan, e.g. one the script check
         refused in milliseconds, says nothing about the cost of a plan); failures: the first few
-        ``(folder, message)`` of this run's failed plans.
+        ``(task and folder, message)`` of this run's failed plans (:attr:`Task.label`, ``plans/MODE/HASH``).
     """
 
     libdir: Path
@@ -552,7 +552,7 @@ def build_library(
                 rep.planned += 1
                 rep.failed += not entry["success"]
                 if not entry["success"] and len(rep.failures) < MAX_FAILURES:
-                    rep.failures.append((t.folder, entry["message"]))
+                    rep.failures.append((f"{t.label} ({t.folder})", entry["message"]))
                 if res["wall_s"] is not None:
                     first = res["worker"] not in seen
                     seen.add(res["worker"])

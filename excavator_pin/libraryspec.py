@@ -121,6 +121,13 @@ class Task:
         return json.dumps({"mode": self.mode, **{k: getattr(self, k) for k in GRID_KEYS}}, sort_keys=True)
 
     @property
+    def label(self) -> str:
+        """The task for a person: ``min-time dig_x = 7.3 m, ..., soil loam`` (no grade: ``dig_depth none``)."""
+        p = self.params
+        nums = ", ".join(f"{k} = {p[k]:.10g} {UNITS[k]}" if p[k] is not None else f"{k} none" for k in NUMERIC_KEYS)
+        return f"{self.mode} {nums}, soil {Path(self.soil).name if self.soil not in PRESETS else self.soil}"
+
+    @property
     def folder(self) -> str:
         """The task's result folder, relative to the library: ``plans/MODE/HASH``."""
         return f"plans/{self.mode}/{hashlib.sha256(self.key.encode()).hexdigest()[:16]}"
@@ -198,6 +205,8 @@ def load_spec(path: str | Path) -> LibrarySpec:
             non-empty list of distinct finite numbers (or of soil presets / files), a missing file.
     """
     path = Path(path)
+    if path.is_dir():
+        raise LibrarySpecError(f"{path}: is a folder; expected the library spec, a TOML file")
     if not path.is_file():
         raise LibrarySpecError(f"{path}: library spec not found (a TOML file)")
     try:
@@ -246,7 +255,10 @@ def load_spec(path: str | Path) -> LibrarySpec:
             try:
                 load_soil(p if p.is_file() else s)
             except ExcavatorPinError as exc:
-                raise LibrarySpecError(f"{path}: [grid] soil {s!r}: {exc}") from None
+                msg = str(exc).removeprefix(f"soil {s!r}: ")  # (said once)
+                if not p.is_file():
+                    msg += f" (a file is relative to the spec: no {p})"
+                raise LibrarySpecError(f"{path}: [grid] soil {s!r}: {msg}") from None
             resolved.append(str(p))
         if len(set(resolved)) < len(resolved):
             raise LibrarySpecError(f"{path}: [grid] soil: a soil is repeated ({soils})")
@@ -468,6 +480,17 @@ def task_tables(
     return out, files
 
 
+def cold_plan_command(script: str, mode: str, model: ExcavatorModel, out: str = "") -> str:
+    """The ``excavator-pin plan`` command that plans a task's script cold as the library did: its mode (plan's
+    default is min-time) and the library's model (plan's default is the shipped machine)."""
+    import shlex
+
+    cmd = (
+        f"excavator-pin plan --script {shlex.quote(str(script))} --mode {mode} --model {shlex.quote(str(model.folder))}"
+    )
+    return cmd + (f" --out {shlex.quote(str(out))}" if out else "")
+
+
 def task_script(
     model: ExcavatorModel, script: MotionScript, poses: dict, task: Task, base: dict
 ) -> tuple[str, dict[str, bytes]]:
@@ -486,7 +509,7 @@ def task_script(
     header = (
         f"Motion script of one task of a motion library (excavator-pin library build), mode {task.mode}.\n"
         f"Base script: {script.path}\nTask: {params}\n"
-        "SI units: m, rad, s. Plan it cold with: excavator-pin plan --script THIS_FILE"
+        f"SI units: m, rad, s. Plan it cold with: {cold_plan_command('THIS_FILE', task.mode, model)}"
     )
     return toml_text(out, header), files
 

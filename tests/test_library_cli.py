@@ -9,6 +9,7 @@ conftest.py (``library_built``, copied before it is touched).
 from __future__ import annotations
 
 import json
+import shutil
 import socket
 import threading
 import time
@@ -16,8 +17,16 @@ import time
 import pytest
 
 from excavator_pin import librarybuild
-from excavator_pin.librarybuild import MANIFEST, LibraryError, _prepare, build_library
-from excavator_pin.libraryspec import load_spec
+from excavator_pin.librarybuild import MANIFEST, LibraryError, _prepare, build_library, read_index
+from excavator_pin.libraryspec import (
+    LibrarySpecError,
+    Task,
+    base_parameters,
+    base_poses,
+    cold_plan_command,
+    load_spec,
+    task_script,
+)
 
 
 def _spec(tmp_path, text: str, name: str = "spec.toml"):
@@ -139,3 +148,146 @@ def test_a_scheduler_without_workers_is_named_and_one_with_a_worker_is_used(monk
             assert local is None and len(client.scheduler_info()["workers"]) == 1
         finally:
             client.close()
+
+
+# -- the spec's messages ----------------------------------------------------------------------------------------
+
+
+def test_a_missing_soil_file_is_named_once_with_where_it_was_looked_for(tmp_path):
+    p = tmp_path / "spec.toml"
+    p.write_text('modes = ["min-time-direct"]\n[grid]\nsoil = ["loam", "my_soil.json"]\n')
+    with pytest.raises(LibrarySpecError) as exc:
+        load_spec(p)
+    msg = str(exc.value)
+    assert msg.count("'my_soil.json'") == 1  # was "soil 'my_soil.json': soil 'my_soil.json': ..."
+    assert "neither a preset" in msg and str(tmp_path / "my_soil.json") in msg and str(p) in msg
+
+
+def test_a_folder_given_as_the_spec_is_named_as_a_folder(tmp_path):
+    with pytest.raises(LibrarySpecError, match="is a folder; expected the library spec, a TOML file"):
+        load_spec(tmp_path)
+
+
+# -- a task's script: the cold plan it names ----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("mode", ["min-time-direct", "min-torque"])
+def test_the_task_scripts_cold_plan_command_plans_the_same_task(tmp_path, mode):
+    """``plan``'s defaults are min-time and the shipped machine: the header's command names the library's mode
+    and model, and the CLI's own parser reads it so."""
+    import shlex
+
+    from excavator_pin.cli import build_parser
+    from excavator_pin.model import load_model
+    from excavator_pin.script import load_script
+
+    model = load_model(None)
+    base = load_script(model)
+    task = Task(mode, 7.3, 0.8, 1.4, 6.0, "loam")
+    text, _ = task_script(model, base, base_poses(model, base), task, base_parameters(model, base))
+    line = next(x for x in text.splitlines() if "Plan it cold with:" in x)
+    cmd = line.split("Plan it cold with: ", 1)[1].replace("THIS_FILE", str(tmp_path / "s.toml"))
+    argv = shlex.split(cmd)
+    assert argv[0] == "excavator-pin"
+    args = build_parser().parse_args([*argv[1:], "--out", str(tmp_path / "cold")])
+    assert args.command == "plan" and args.mode == mode and args.script == str(tmp_path / "s.toml")
+    assert args.model == str(model.folder)
+    assert cold_plan_command("q dir/script.toml", mode, model, out="q_cold").startswith(
+        "excavator-pin plan --script 'q dir/script.toml'"
+    )
+
+
+def test_a_task_label_names_its_parameters():
+    assert Task("min-time", 7.3, 0.0, 1.4, 6.1, "loam").label == (
+        "min-time dig_x = 7.3 m, dig_depth none, truck_swing = 1.4 rad, truck_distance = 6.1 m, soil loam"
+    )
+    assert "soil my_soil.json" in Task("min-time", 7.3, 0.8, 1.4, 6.1, "/x/y/my_soil.json").label
+
+
+def test_a_failed_plan_is_reported_by_its_parameters(tmp_path):
+    """The build's first failures name the task (was only its hash folder, plans/MODE/HASH)."""
+    spec = _spec(tmp_path, 'modes = ["min-time-direct"]\n[grid]\ndig_x = [10.3]\n')
+    rep = build_library(spec, tmp_path / "lib", workers=1)
+    assert rep.failed == 1 and len(rep.failures) == 1
+    what, msg = rep.failures[0]
+    assert what.startswith("min-time-direct dig_x = 10.3 m,") and "(plans/min-time-direct/" in what
+    assert "unreachable pose" in msg
+    assert json.loads((tmp_path / "lib" / "build.json").read_text())["failures"][0][0] == what
+
+
+# -- the command line on a built library ----------------------------------------------------------------------------
+
+
+@pytest.fixture
+def fitted_copy(library_built, tmp_path):
+    """A copy of the session's library (conftest.py), fitted."""
+    from excavator_pin.library import MotionLibrary
+
+    lib = tmp_path / "lib"
+    shutil.copytree(library_built["lib"], lib, ignore=shutil.ignore_patterns(".lock"))
+    MotionLibrary.load(lib).fit()
+    return lib
+
+
+def _cli(capsys, *argv) -> tuple[int, str, str]:
+    from excavator_pin.cli import main
+
+    rc = main(list(argv))
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_query_names_every_missing_parameter_as_an_option(fitted_copy, tmp_path, capsys):
+    rc, _, err = _cli(capsys, "library", "query", str(fitted_copy), "--out", str(tmp_path / "q"))
+    assert rc == 2 and "Traceback" not in err
+    assert "give --dig-x, --truck-swing (" in err  # (was "dig_x: give a value", one parameter per attempt)
+    assert "dig_x 7 .. 7.6 m; truck_swing 1.3 .. 1.5708 rad" in err
+    assert not (tmp_path / "q").exists()
+
+
+def test_query_of_an_unfitted_library_says_how_to_fit_it(library_built, tmp_path, capsys):
+    lib = tmp_path / "lib"
+    shutil.copytree(library_built["lib"], lib, ignore=shutil.ignore_patterns(".lock", "fit"))
+    rc, _, err = _cli(capsys, "library", "query", str(lib), "--out", str(tmp_path / "q"))
+    assert rc == 2 and f"not fitted yet (run: excavator-pin library fit {lib})" in err
+
+
+def test_query_into_a_library_folder_is_refused_as_such(fitted_copy, capsys):
+    rc, _, err = _cli(capsys, "library", "query", str(fitted_copy), "--dig-x", "7.3", "--out", str(fitted_copy))
+    assert rc == 2 and "is a motion library; write the query to a folder of its own" in err
+
+
+def test_query_prints_the_cold_plan_that_compares(fitted_copy, tmp_path, capsys):
+    q = tmp_path / "q"
+    argv = ["library", "query", str(fitted_copy), "--dig-x", "7.3", "--truck-swing", "1.4", "--retime"]
+    rc, out, err = _cli(capsys, *argv, "--out", str(q), "--no-figures")
+    assert rc in (0, 1), err
+    line = next(x for x in out.splitlines() if "the same task planned cold, to compare:" in x)
+    assert f"--script {q}/script.toml --mode min-time-direct --model " in line and f"--out {q}_cold" in line
+    header = (q / "script.toml").read_text()
+    assert "--mode min-time-direct --model " in header
+
+
+def test_build_warns_that_workers_are_ignored_with_a_scheduler(tmp_path, capsys):
+    (tmp_path / "spec.toml").write_text('modes = ["min-time-direct"]\n[grid]\ndig_x = [7.0, 7.6]\n')
+    argv = ["library", "build", str(tmp_path / "spec.toml"), "--out", str(tmp_path / "lib")]
+    rc, _, err = _cli(capsys, *argv, "--workers", "3", "--scheduler", "notanaddress")
+    assert rc == 2 and "--workers 3 is ignored with --scheduler" in err and "expected a Dask scheduler" in err
+    rc, _, err = _cli(capsys, *argv, "--scheduler", "notanaddress")
+    assert rc == 2 and "ignored" not in err
+
+
+def test_an_interrupted_build_says_how_many_plans_are_stored(library_built, tmp_path, capsys, monkeypatch):
+    from excavator_pin.cli._common import Interrupted
+
+    lib = tmp_path / "lib"
+    shutil.copytree(library_built["lib"], lib, ignore=shutil.ignore_patterns(".lock"))
+    n = len(read_index(lib)[0])
+
+    def interrupted(*a, **k):
+        raise Interrupted(15)
+
+    monkeypatch.setattr(librarybuild, "build_library", interrupted)
+    rc, _, err = _cli(capsys, "library", "build", str(library_built["spec"]), "--out", str(lib))
+    assert rc == 143
+    assert f"stored in {lib} ({n} plans in its index); run the same command again" in err

@@ -67,21 +67,27 @@ def _build(args: argparse.Namespace) -> int:
     from ..libraryspec import load_spec
 
     spec = load_spec(args.spec)
+    if args.scheduler and args.workers is not None:
+        _warn(f"--workers {args.workers} is ignored with --scheduler: the scheduler's workers plan")
     bar = _Progress()
     try:
         rep = build_library(
             spec,
             args.out,
-            workers=args.workers,
+            workers=args.workers if args.workers is not None else 2,
             scheduler=args.scheduler,
             retry_failed=args.retry_failed,
             progress=bar,
         )
     except Interrupted as exc:
         bar.close()
+        stored = ""
+        if Path(args.out, "library.json").is_file():
+            entries, _ = read_index(args.out)
+            stored = f" ({len(entries)} plan{'s' if len(entries) != 1 else ''} in its index)"
         print(
-            f"excavator-pin: library build interrupted: every plan finished so far is stored in {args.out}; run the "
-            "same command again to plan the rest",
+            f"excavator-pin: library build interrupted: every plan finished so far is stored in {args.out}{stored}; "
+            "run the same command again to plan the rest",
             file=sys.stderr,
         )
         return 128 + exc.signum
@@ -130,11 +136,11 @@ def _build(args: argparse.Namespace) -> int:
         )
     if rep.failed:
         _warn(
-            f"{rep.failed} plans failed (recorded with their messages in {args.out}/index.jsonl; --retry-failed "
-            "plans them again)"
+            f"{rep.failed} plan{'s' if rep.failed != 1 else ''} failed (recorded with their messages in "
+            f"{args.out}/index.jsonl; --retry-failed plans them again)"
         )
-        for folder, msg in rep.failures[:3]:
-            print(f"  failed {folder}: {' '.join(str(msg).split())[:300]}", file=sys.stderr)
+        for what, msg in rep.failures[:3]:
+            print(f"  failed {what}: {' '.join(str(msg).split())[:300]}", file=sys.stderr)
     entries, _ = read_index(args.out)
     ok = sum(1 for e in entries.values() if e["success"])
     if not ok:
@@ -198,11 +204,15 @@ def _fit(args: argparse.Namespace) -> int:
 
 def _query(args: argparse.Namespace) -> int:
     from ..library import MotionLibrary
+    from ..libraryindex import LibraryError
     from ..libraryranges import check_query_units
+    from ..libraryspec import cold_plan_command
     from ..outputs import StagedFolder
     from .planning import _failed_target, _holds_success, _print_cycle
 
     out = Path(args.out)
+    if (out / "library.json").is_file():
+        raise LibraryError(f"--out {out}: is a motion library; write the query to a folder of its own")
     with StagedFolder(out, known=QUERY_FILES, marker=f"excavator-pin {_version()} library query") as stage:
         args.stage = stage
         lib = MotionLibrary.load(args.libdir)
@@ -213,6 +223,7 @@ def _query(args: argparse.Namespace) -> int:
         except ExcavatorPinError as exc:
             option = str(exc).split(" ", 1)[0]
             raise type(exc)(f"--{option.replace('_', '-')}: {exc}") from None
+        _check_given(lib, asked, args.mode)
         result = lib.query(
             dig_x=args.dig_x,
             dig_depth=args.dig_depth,
@@ -269,17 +280,40 @@ def _query(args: argparse.Namespace) -> int:
             target = _failed_target(out)
         final = stage.commit(target)
     print(f"wrote {', '.join(f'{final}/{w}' for w in written)}")
+    mode = args.mode or lib.manifest["modes"][0]
+    cold = cold_plan_command(f"{final}/script.toml", mode, lib.model, out=f"{final}_cold")
+    print(f"  the same task planned cold, to compare: {cold}")
     if not result.success:
         bad = [p for p in result.phases if not p.success]
         first = " ".join(bad[0].message.split())
         what = "the polished plan failed" if rec["polished"] else "the generated motion breaks a limit"
+        hint = "" if rec["polished"] else "; --polish plans it from there"
         print(
-            f"excavator-pin: error: {what} in {', '.join(p.phase for p in bad)} ({final} is marked FAILED; --polish "
-            f"plans it from there): {bad[0].phase}: {first}",
+            f"excavator-pin: error: {what} in {', '.join(p.phase for p in bad)} ({final} is marked FAILED{hint}): "
+            f"{bad[0].phase}: {first}",
             file=sys.stderr,
         )
         return 1
     return 0
+
+
+def _check_given(lib, asked: dict, mode: str | None) -> None:
+    """Every parameter the library varies must be given: all the missing ones are named, as options."""
+    from ..libraryindex import LibraryError
+    from ..libraryranges import successful_values
+
+    if not lib.fits:
+        raise LibraryError(f"{lib.folder}: not fitted yet (run: excavator-pin library fit {lib.folder})")
+    grid = lib.manifest["grid"]
+    mode = mode or lib.manifest["modes"][0]
+    missing = [k for k, v in asked.items() if v is None and len(grid.get(k, ())) > 1]
+    if missing:
+        options = [f"--{k.replace('_', '-')}" for k in missing]
+        spans = [successful_values(lib.fits, mode, k, grid) for k in missing]
+        common = f"the library's successful {mode} plans span "
+        if all(t.startswith(common) for t in spans):
+            spans = [common + "; ".join(t.removeprefix(common) for t in spans)]
+        raise LibraryError(f"{lib.folder} varies {', '.join(missing)}: give {', '.join(options)} ({'; '.join(spans)})")
 
 
 def add_commands(sub) -> None:
@@ -292,7 +326,12 @@ def add_commands(sub) -> None:
     b = lsub.add_parser("build", help="plan every task of SPEC.toml (resumes: plans only what LIBDIR lacks)")
     b.add_argument("spec", help="library spec TOML (script, model, modes, [grid]; see the README)")
     b.add_argument("--out", required=True, help="library folder LIBDIR (created; an existing library is resumed)")
-    b.add_argument("--workers", type=int, default=2, help="processes of the local Dask cluster (default 2)")
+    b.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="processes of the local Dask cluster (default 2; not with --scheduler)",
+    )
     b.add_argument("--scheduler", default=None, help="address of a running Dask scheduler, e.g. tcp://host:8786")
     b.add_argument("--retry-failed", action="store_true", help="plan the tasks whose plans failed again")
     b.add_argument("--no-fit", action="store_true", help="do not fit the generator at the end")
