@@ -32,9 +32,12 @@ The model, per sample (parameters: :mod:`excavator_pin.circuitspec`):
   boom lowering on its meter-out). The two directions are blended by a smooth step of v (width about 5 mm/s).
 * **Regeneration** (``arm_in``, ``boom_lower``): a share ``rho`` of the rod-side flow goes back to the inlet.
   Arm in: open while the head pressure without it stays below ``regen_cutoff`` (smooth gate of width 5 % of
-  it); the rod side then sits ``regen_loss`` above the head, ``p_h = (F_h + ((1 - g) p_b + g dp) A_r) /
-  (A_h - g A_r)``, and the pump supplies ``(A_h - g A_r) v``. Boom lower: open while the head pressure exceeds
-  the rod's (the boom's weight overruns), the pump supplies ``(1 - g) A_r |v|``.
+  it, ``gamma`` in [0, 1]); open, the rod side sits ``regen_loss`` above the head (its oil passes into the head;
+  the valve throttles the rest's return to tank), ``p_r = (1 - gamma) p_b + gamma (p_h + dp)``, so ``p_h = (F_h +
+  ((1 - gamma) p_b + gamma dp) A_r) / (A_h - gamma A_r)``, and the pump supplies ``(A_h - g A_r) v`` with ``g =
+  rho gamma`` (the forward simulator's valve gives the same pressures within 0.2 %, ``tests/test_valves.py``).
+  Boom lower: open while the head pressure exceeds the rod's (the boom's weight overruns), the pump supplies
+  ``(1 - g) A_r |v|``.
 * **Pumps and load sensing.** Each function draws its pump flow from the pumps of ``pumps`` (confluence). A
   pump's pressure is the highest inlet pressure of the functions it feeds plus ``ls_margin`` (the pump at
   ``ls_margin`` when none moves): a smooth maximum (log-sum-exp, scale 0.1 MPa: at most 0.1 MPa x log(n + 1)

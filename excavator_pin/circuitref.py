@@ -113,10 +113,12 @@ def _evaluate(model: ExcavatorModel, spec: CircuitSpec, tau, v, q, mode: str, de
     regen = rho > 0
     if np.any(regen):
         p_h0 = (Fh + b_ext * Ar) / Ah
-        g_on = rho * step(spec.regen_cutoff - p_h0, 0.05 * spec.regen_cutoff)
-        p_out_ext = (1.0 - g_on) * b_ext + g_on * dpr  # the rod side relative to the head's, before adding p_h g
-        p_h_regen = (Fh + p_out_ext * Ar) / (Ah - g_on * Ar)
-        g = _where(regen, g_on, zero)
+        # gate gamma in [0, 1]: open, the rod must sit dpr above the head for its oil to pass into it (the valve
+        # throttles the rod's return to tank), p_r = (1 - gamma) b + gamma (p_h + dpr); a share rho of it regenerates
+        gate = step(spec.regen_cutoff - p_h0, 0.05 * spec.regen_cutoff)
+        p_out_ext = (1.0 - gate) * b_ext + gate * dpr  # the rod side relative to the head's, before adding p_h gamma
+        p_h_regen = (Fh + p_out_ext * Ar) / (Ah - gate * Ar)
+        g = _where(regen, rho * gate, zero)
         p_h_raw = _where(regen, p_h_regen, (Fh + b_ext * Ar) / Ah)
     else:
         g = zero

@@ -5,8 +5,11 @@ asked for) on one time axis, interpolates the plan linearly between its dense sa
 force (the script's soil model at the simulated bucket state, with the planned path's swept volume and fill
 at the same time), the lift's payload and the dump's falling payload, and computes the valve feedforward of
 :mod:`excavator_pin.simulate` from the steady-state circuit (:func:`~excavator_pin.circuit.circuit_state`)
-of the plan: the opening that passes the planned flow at the planned pressure drop, and the planner's
-balanced split of the merged functions' flow between the pumps. SI units.
+of the plan: the opening that passes the planned flow at the planned pressure drop (the smaller of the
+meter-in's and the meter-out's; while the arm regenerates, the meter-out with the regeneration passage beside
+it, holding only what the load needs with the head at 0, since the differential valve holds the rod
+``regen_loss`` above the head), and the planner's balanced split of the merged functions' flow between the
+pumps. SI units.
 
 :func:`plan_script` finds the motion script a result was planned with (relative to its result folder, then
 the path its provenance records, checked by the recorded SHA-256); :func:`check_phases` refuses a phase list
@@ -105,10 +108,17 @@ class SimPlan:
         g_r = rg[:, 1:6:2] / np.maximum(c.rho_ret * c.Ar * np.maximum(-v, 0.0), 1e-9)
         cap_e, cap_r = c.inlet_capacity(np.clip(g_e, 0.0, 1.0), np.clip(g_r, 0.0, 1.0))
         u_in = np.where(ext, q_in / cap_e, q_in / cap_r)
+        # the meter-out for the planned outlet flow at the planned outlet pressure (an overrunning load is held by
+        # it). While the arm regenerates, its rod's oil leaves by two paths, both opening with the spool: the
+        # compensated passage to the head (gate q_reg_ext per unit opening) and the return to tank, whose
+        # differential valve holds the rod regen_loss above the head; the meter-out orifice then only holds
+        # what the load needs with the head at 0, p_r - (A_h / A_r) p_h = -F_h / A_r (an overrunning arm; a
+        # resisting load leaves it nothing, and the meter-in sets the opening)
+        gate_e = np.clip(g_e, 0.0, 1.0)
         q_out = np.where(ext, c.Ar * v, -c.Ah * v)
-        p_out = np.where(ext, st.p_rod, st.p_head)
+        p_out = np.where(ext, st.p_rod - gate_e * c.Ah / c.Ar * np.maximum(st.p_head, 0.0), st.p_head)
         gain = cd * c.a_out * np.where(ext, ce, cr) * c.root(np.maximum(p_out - sp.return_pressure, 1e3))
-        u_out = q_out / gain
+        u_out = q_out / (gain + np.where(ext, gate_e * c.q_reg_ext, 0.0))
         u = np.where(ext, 1.0, -1.0) * np.minimum(u_in, u_out)
         w = self.qd[:, 0]
         p_hi = st.inlet_pressure[:, 6]

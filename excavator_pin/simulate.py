@@ -25,8 +25,10 @@ and the pump lines (Pa). Per right-hand side:
 * **Valve controller** per function: feedforward of the plan (the spool opening that passes the planned flow
   at the planned pressure drop: the smaller of the compensated meter-in opening for the planned inlet flow
   and the meter-out opening for the planned outlet flow at the planned outlet pressure, so that an
-  overrunning load is metered out) plus feedback ``kp e + kv e_dot`` on the stroke (swing) error, turned into
-  an opening through the section's flow gain; clipped to [-1, 1].
+  overrunning load is metered out; while the arm regenerates, the rod's oil leaves through the regeneration
+  passage and the meter-out, and the rod return's differential valve, not the meter-out, holds the rod
+  ``regen_loss`` above the head, :class:`~excavator_pin.simplan.SimPlan`) plus feedback ``kp e + kv e_dot``
+  on the stroke (swing) error, turned into an opening through the section's flow gain; clipped to [-1, 1].
 
 Integration: SciPy ``solve_ivp`` (LSODA by default: the pressures are stiff), output every ``dt_out``; the
 right-hand side logs progress every simulated second and stops the run at a wall-time guard (the result then

@@ -19,21 +19,20 @@ functions vectorised over leading sample dimensions, SI units: Pa, m^3, m^3/s, m
   (outlet chamber -> tank at ``return_pressure``) is ``Q = Cd a_out |u| r(p_out - p_ret)``, ``a_out`` the
   orifice that gives the circuit's ``meter_out_loss`` law ``k Q^2`` when fully open; divided by
   ``sqrt(1 + cushion_factor c(s))`` in the end-of-stroke cushion zone.
-* **Regeneration** (the shares ``rho`` of ``[circuit] regeneration``, ``regen_cutoff``, ``regen_loss``).
-  Arm in: a passage of the spool with a check valve from the rod to the head,
-  ``Q_g = Cd a_g u_+ gate r_c(p_r - p_h)``, compensated (``r_c`` the orifice root of the drop limited to
-  ``regen_loss``, with the sign of the drop: no flow uphill), ``a_g`` sized to pass ``rho A_r / A_h`` of the
-  inlet flow at full opening, so at any opening and load the rod gives ``rho`` of its flow to the head and the
-  pump ``(A_h - rho A_r) v`` (the planner's flow). While it regenerates, the rod return to tank passes a
-  differential valve, open by ``(1 + tanh((p_r - p_h - regen_loss) / regen_band)) / 2``, that holds the rod
-  ``regen_loss`` above the head (what the passage needs: the rod must be above the head for oil to flow into
-  it, so ``p_h = (F_h + regen_loss A_r) / (A_h - A_r)``, more than the planner's steady state, which keeps
-  the rod near tank pressure). The cut valve, ``gate = (1 - tanh((p_0 - regen_cutoff) / w)) / 2``, senses the
-  load as the head pressure without regeneration, ``p_0 = p_h - (p_r - p_ret) A_r / A_h`` (the planner's gate
-  variable; a pilot on the head pressure alone hunts, since the regeneration itself raises the head
-  pressure past the cut-off); above it the passage shuts and the return opens fully. Boom lower: a
-  compensated check passage from the head to the rod, ``rho`` of the rod's inflow at full opening, no cut-off
-  (it flows while the boom's weight holds the head above the rod, as in the planner).
+* **Regeneration** (the shares ``rho`` of ``[circuit] regeneration``, ``regen_cutoff``, ``regen_loss``). Arm in: a
+  passage of the spool with a check valve from the rod to the head, ``Q_g = Cd a_g u_+ gate r_c(p_r - p_h)``,
+  compensated (``r_c`` the orifice root of the drop limited to ``regen_loss``, with the sign of the drop: no flow
+  uphill), ``a_g`` sized to pass ``rho A_r / A_h`` of the inlet flow at full opening, so at any opening and load the
+  rod gives ``rho`` of its flow to the head and the pump ``(A_h - rho A_r) v`` (the planner's flow). While it
+  regenerates, the rod return to tank passes a differential valve, open by
+  ``(1 + tanh((p_r - p_h - regen_loss) / regen_band)) / 2``, that holds the rod ``regen_loss`` above the head (what
+  the passage needs: the rod must be above the head for oil to flow into it, so
+  ``p_h = (F_h + regen_loss A_r) / (A_h - A_r)``, as in the planner's steady state). The cut valve,
+  ``gate = (1 - tanh((p_0 - regen_cutoff) / w)) / 2``, senses the load as the head pressure without regeneration,
+  ``p_0 = p_h - (p_r - p_ret) A_r / A_h`` (the planner's gate variable; a pilot on the head pressure alone hunts,
+  since the regeneration itself raises the head pressure past the cut-off); above it the passage shuts and the return
+  opens fully. Boom lower: a compensated check passage from the head to the rod, ``rho`` of the rod's inflow at full
+  opening, no cut-off (it flows while the boom's weight holds the head above the rod, as in the planner).
 * **Make-up and reliefs.** Anti-cavitation check valves from tank to every chamber and port,
   ``Q = G_mk softplus(-p)``; port reliefs on every cylinder chamber (``port_relief``), swing reliefs on both
   motor ports (``swing_relief``), the main relief on the pump line (``main_relief``), each a linear override

@@ -180,7 +180,9 @@ def test_hall_rows_route_confluence(clean):
 
 
 def test_regeneration_arm_in(clean):
-    """Arm in at a light load: the pump supplies (A_h - rho A_r) v; p_h = (F + rho dp A_r) / (A_h - rho A_r)."""
+    """Arm in at a light load: the pump supplies (A_h - rho A_r) v; the rod's oil passes into the head, so the
+    rod sits dp above it (p_r = p_h + dp, the valve throttling the rest's return to tank): p_h (A_h - A_r) =
+    F + dp A_r."""
     s = circuit_spec(clean)
     arm = clean.cylinders[1]
     rho, dp = s.regeneration["arm_in"], s.regen_loss
@@ -189,14 +191,52 @@ def test_regeneration_arm_in(clean):
     i = 2  # arm_in in FUNCTIONS
     assert st.function_flow[0, i] == pytest.approx((arm.head_area - rho * arm.rod_area) * v, rel=1e-3)
     assert st.regen_flow[0, i] == pytest.approx(rho * arm.rod_area * v, rel=1e-3)
-    p_h = (F + rho * dp * arm.rod_area) / (arm.head_area - rho * arm.rod_area)
+    p_h = (F + dp * arm.rod_area) / (arm.head_area - arm.rod_area)
     assert st.p_head[0, 1] == pytest.approx(p_h, abs=P_TOL)
-    assert st.p_rod[0, 1] == pytest.approx(rho * (p_h + dp), abs=P_TOL)  # no back-pressure in this variant
+    assert st.p_rod[0, 1] == pytest.approx(p_h + dp, abs=P_TOL)  # oil flows rod -> head: the rod is higher
+    assert st.p_rod[0, 1] > st.p_head[0, 1]
     # above the cut-off the regeneration closes
     F_hi = 2 * s.regen_cutoff * arm.head_area
     st = circuit_state(clean, np.array([[0, 0, F_hi, 0]]), np.array([[0, 0, v, 0]]))
     assert st.regen_flow[0, i] < 1e-3 * rho * arm.rod_area * v  # the smooth gate: 20 widths past the cut-off
     assert st.p_head[0, 1] == pytest.approx(F_hi / arm.head_area, rel=1e-3)
+
+
+@pytest.mark.parametrize("F", [0.0, 30e3, 60e3])
+def test_regeneration_arm_in_power_by_hand(shipped, F):
+    """Arm in regenerating on the shipped machine (friction, back-pressure): the pumps deliver (A_h - rho A_r) v
+    at the head pressure of the valve's physics, p_h = (F + F_f + dp A_r) / (A_h - A_r), plus the LS margin,
+    and the reported hydraulic power is that flow times that pressure; its bookkeeping (energy.motion_energy)
+    puts dp rho A_r v into the regeneration path and the rod's return to tank at p_h + dp into the meter-out,
+    every loss >= 0 (with the rod below the head, as before 6b4e743, the regeneration path came out < 0)."""
+    from excavator_pin.energy import motion_energy
+
+    s = circuit_spec(shipped)
+    arm = shipped.cylinders[1]
+    Ah, Ar = arm.head_area, arm.rod_area
+    rho, dp, vel, T = s.regeneration["arm_in"], s.regen_loss, 0.25, 2.0
+    Ff = s.coulomb[1] * math.tanh(vel / (0.5 * s.stribeck_velocity)) + s.viscous[1] * vel
+    p_h = (F + Ff + dp * Ar) / (Ah - Ar)
+    assert p_h < 0.9 * s.regen_cutoff  # the regeneration is open
+    Q, Qg = (Ah - rho * Ar) * vel, rho * Ar * vel
+    tau = np.tile([0, 0, F, 0], (5, 1)).astype(float)
+    v = np.tile([0, 0, vel, 0], (5, 1)).astype(float)
+    st = circuit_state(shipped, tau[:1], v[:1])
+    # the smooth gate is within 0.2 % of open here (its tail moves the pressures by up to 0.4 %)
+    assert st.p_head[0, 1] == pytest.approx(p_h, rel=5e-3)
+    assert st.p_rod[0, 1] == pytest.approx(p_h + dp, rel=5e-3)
+    assert st.pump_flow[0].sum() == pytest.approx(Q, rel=2e-3)  # the other functions' smoothed flows at rest
+    assert st.pump_pressure[0] == pytest.approx([p_h + s.ls_margin] * 2, abs=0.12e6)
+    assert st.hydraulic_power[0] == pytest.approx((p_h + s.ls_margin) * Q, rel=0.02)
+    r = motion_energy(shipped, np.linspace(0.0, T, 5), tau, v)
+    assert r.closure < 1e-6
+    assert r.hydraulic == pytest.approx((p_h + s.ls_margin) * Q * T, rel=0.02)
+    # the gate's tail (1 - gamma ~ 2e-3) times p_h - p_b takes up to 3 % off the rod-over-head drop dp
+    assert r.regeneration_path == pytest.approx(dp * Qg * T, rel=0.04)
+    assert r.meter_out == pytest.approx((p_h + dp) * (Ar * vel - Qg) * T, rel=5e-3)
+    assert r.work == pytest.approx(F * vel * T, rel=1e-9)
+    for k in ("friction", "compensators", "meter_out", "regeneration_path"):
+        assert getattr(r, k) >= 0, k
 
 
 def test_regeneration_boom_lower_and_meter_out_holding(clean):

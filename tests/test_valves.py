@@ -57,6 +57,9 @@ def test_arm_in_regenerates_the_planners_share(model, circ, u, force):
     fric = st.friction[0, 2]
     p_h = (force + fric + dp * circ.Ar[1]) / (circ.Ah[1] - circ.Ar[1])
     assert run.p_head[-1] == pytest.approx(p_h, rel=0.01)
+    # and the planner's steady state has the same chamber pressures (its rod regen_loss above the head too)
+    assert run.p_head[-1] == pytest.approx(st.p_head[0, 1], rel=0.03, abs=0.05e6)
+    assert run.p_rod[-1] == pytest.approx(st.p_rod[0, 1], rel=0.03, abs=0.05e6)
 
 
 def test_arm_in_above_the_cutoff_does_not_regenerate(model, circ):

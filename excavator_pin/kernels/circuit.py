@@ -229,9 +229,10 @@ def _circuit(tau, v, q, has_q, P, feeds, sets, set_size, derivatives, R, G, S, P
             rho = P[C_RHO_EXT + i]
             if any_ext and rho > 0:
                 p_h0 = _divc(_add(Fh, _mulc(b_ext, Ar)), Ah)
-                g = _mulc(_step(_rsubc(cut, p_h0), (0.05 * cut) ** 2), rho)
-                p_out_ext = _add(_mul(_rsubc(1.0, g), b_ext), _mulc(g, dpr))
-                p_h_raw = _div(_add(Fh, _mulc(p_out_ext, Ar)), _rsubc(Ah, _mulc(g, Ar)))
+                gate = _step(_rsubc(cut, p_h0), (0.05 * cut) ** 2)  # the rod at p_h + dpr while open
+                p_out_ext = _add(_mul(_rsubc(1.0, gate), b_ext), _mulc(gate, dpr))
+                p_h_raw = _div(_add(Fh, _mulc(p_out_ext, Ar)), _rsubc(Ah, _mulc(gate, Ar)))
+                g = _mulc(gate, rho)  # the regenerated share of the rod's flow
             else:
                 g = zero
                 p_h_raw = _divc(_add(Fh, _mulc(b_ext, Ar)), Ah)
