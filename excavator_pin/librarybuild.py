@@ -48,7 +48,16 @@ import numpy as np
 
 from .errors import ExcavatorPinError
 from .libraryindex import HESSIANS, INDEX, IndexWriter, LibraryError, phase_hessians, read_index
-from .libraryspec import GRID_KEYS, LibrarySpec, Task, base_parameters, base_poses, task_script, tasks
+from .libraryspec import (
+    GRID_KEYS,
+    LibrarySpec,
+    Task,
+    base_parameters,
+    base_poses,
+    soil_copy,
+    task_script,
+    tasks,
+)
 from .outputs import StagedFolder, dumps, write_json, write_text
 from .provenance import model_fingerprint, package_version
 
@@ -229,6 +238,25 @@ def _script_data(text) -> dict | None:
         return None
 
 
+def _keep_soil(libdir: Path, soil: str, spec_path) -> None:
+    """Copy a soil file into the library (``base/soils``, :func:`~excavator_pin.libraryspec.soil_copy`): its
+    plans and queries read the copy. A file whose soil changed since its copy was made is refused."""
+    from .soil import PRESETS, load_soil
+
+    if soil in PRESETS:
+        return
+    copy = soil_copy(libdir / "base" / "script.toml", soil)
+    if copy.is_file():
+        if load_soil(copy) != load_soil(soil):
+            raise LibraryError(
+                f"{spec_path}: [grid] soil {soil}: the file changed since {libdir} planned with it (the library's "
+                f"copy: {copy}); a changed soil is another soil: save it under another name"
+            )
+        return
+    copy.parent.mkdir(parents=True, exist_ok=True)
+    write_text(copy, Path(soil).read_text())
+
+
 def _prepare(libdir: Path, spec: LibrarySpec):
     """Create or check LIBDIR; returns (model, base script, manifest)."""
     from .libraryspec import base_script, resolve_grid
@@ -276,6 +304,8 @@ def _prepare(libdir: Path, spec: LibrarySpec):
         for name, data in files.items():
             (libdir / "base" / name).write_bytes(data)
         write_text(libdir / "base" / "script.toml", base_text)
+    for soil in grid["soil"]:
+        _keep_soil(libdir, soil, spec.path)
     model = load_model(libdir / "model")  # queries and provenance use the library's copy
     script = load_script(model, libdir / "base" / "script.toml")
     manifest = {

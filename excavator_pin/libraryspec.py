@@ -410,6 +410,36 @@ def _raw(path: Path) -> dict:
     return _RAW[key]  # read-only: task_tables copies what it changes (a deep copy cost ~1 ms per query)
 
 
+#: the folder beside a library's base script (``LIBDIR/base/soils``) holding its copies of the soil files
+SOIL_COPIES = "soils"
+
+
+def soil_copy(base_script: str | Path, soil: str) -> Path:
+    """Where a library keeps its copy of the soil file ``soil`` (the task's soil, an absolute path: its identity
+    in the index), beside its base script ``base_script`` (``LIBDIR/base/script.toml``)."""
+    return Path(base_script).parent / SOIL_COPIES / f"{hashlib.sha256(soil.encode()).hexdigest()[:16]}.json"
+
+
+def soil_file(base_script: str | Path | None, soil: str) -> Path:
+    """The file a task's soil is read from: the library's copy (:func:`soil_copy`) where it holds one, so that a
+    moved or edited original changes nothing; else the file itself (a library built before copies were kept).
+
+    Raises:
+        LibrarySpecError: neither exists.
+    """
+    if base_script is not None:
+        copy = soil_copy(base_script, soil)
+        if copy.is_file():
+            return copy
+    path = Path(soil)
+    if not path.is_file():
+        raise LibrarySpecError(
+            f"soil file {soil} (a soil of the library's plans): not found, and the library holds no copy of it "
+            f"(built before soil files were copied into {SOIL_COPIES}/): put the file back there"
+        )
+    return path
+
+
 def task_tables(
     model: ExcavatorModel, script: MotionScript, poses: dict, task: Task, base: dict
 ) -> tuple[dict, dict[str, bytes]]:
@@ -431,7 +461,7 @@ def task_tables(
     if soil in PRESETS:
         out["soil"] = {"preset": soil}
     else:
-        files["soil.json"] = Path(soil).read_bytes()
+        files["soil.json"] = soil_file(script.path, soil).read_bytes()
         out["soil"] = {"file": "soil.json"}
     truck = dict(script.truck) if script.truck else None
     lift_dump_dx = lift_dump_dswing = 0.0

@@ -31,7 +31,7 @@ from .errors import ExcavatorPinError
 from .kinematics import bucket_pose
 from .librarycheck import wrap_angle
 from .libraryindex import LibraryError
-from .libraryspec import Task, task_script, task_tables
+from .libraryspec import Task, soil_file, task_script, task_tables
 from .script import load_script
 
 __all__ = ["TaskScripts"]
@@ -94,7 +94,7 @@ class TaskScripts:
         """
         from .kinematics import inverse_bucket_pose
         from .script import MAX_DIG_START_DEPTH
-        from .soil import load_soil
+        from .soil import PRESETS, load_soil
         from .truck import Truck, machine_footprint, placement_problems
 
         model, base = self.model, self.script
@@ -142,8 +142,8 @@ class TaskScripts:
             if problems:
                 raise LibraryError(f"{where}: [truck]: " + "; ".join(problems))
             truck = dict(truck)
-        if task.soil not in self._soils:
-            self._soils[task.soil] = load_soil(task.soil)
+        if task.soil not in self._soils:  # a file: the library's copy of it (libraryspec.soil_file)
+            self._soils[task.soil] = load_soil(task.soil if task.soil in PRESETS else soil_file(base.path, task.soil))
         return replace(
             base,
             path=None,

@@ -25,6 +25,7 @@ from excavator_pin.libraryspec import (
     base_poses,
     cold_plan_command,
     load_spec,
+    soil_copy,
     task_script,
 )
 
@@ -291,3 +292,60 @@ def test_an_interrupted_build_says_how_many_plans_are_stored(library_built, tmp_
     rc, _, err = _cli(capsys, "library", "build", str(library_built["spec"]), "--out", str(lib))
     assert rc == 143
     assert f"stored in {lib} ({n} plans in its index); run the same command again" in err
+
+
+# -- soil files: the library keeps its own copy ---------------------------------------------------------------------
+
+
+def _soil_json(path, gamma: float) -> None:
+    from excavator_pin.soil import PRESETS
+
+    p = PRESETS["loam"]
+    path.write_text(json.dumps({"delta": p.delta, "phi": p.phi, "beta": p.beta, "gamma": gamma, "c": p.c}))
+
+
+def test_a_soil_file_is_copied_into_the_library_and_read_from_there(tmp_path):
+    """The library's plans and queries read its copy: a moved or edited original changes nothing (before, a
+    moved file ended the query with a bare '[Errno 2]' and an edited one was silently used)."""
+    from excavator_pin.librarytask import TaskScripts
+    from excavator_pin.soil import load_soil
+
+    soil = tmp_path / "my_soil.json"
+    _soil_json(soil, 2000.0)
+    spec = _spec(tmp_path, 'modes = ["min-time-direct"]\n[grid]\ndig_x = [7.0, 7.6]\nsoil = ["my_soil.json"]\n')
+    lib = tmp_path / "lib"
+    model, script, manifest = _prepare(lib, spec)
+    assert manifest["grid"]["soil"] == [str(soil.resolve())]
+    original = soil.read_bytes()
+    task = Task("min-time-direct", 7.3, 0.0, 1.5708, 6.0, str(soil.resolve()))
+    scripts = TaskScripts(model, script, base_poses(model, script), manifest["base"])
+
+    _soil_json(soil, 2600.0)  # edited after the build
+    _, files = task_script(model, script, base_poses(model, script), task, manifest["base"])
+    assert files["soil.json"] == original
+    assert scripts.fast(task).soil.gamma == 2000.0
+    soil.unlink()  # moved away
+    _, files = task_script(model, script, base_poses(model, script), task, manifest["base"])
+    assert files["soil.json"] == original
+    assert scripts.load(task)[0].soil.gamma == 2000.0  # the script a polish plans from
+    assert load_soil(soil_copy(lib / "base" / "script.toml", str(soil.resolve()))).gamma == 2000.0
+
+
+def test_a_soil_file_changed_since_the_build_is_refused_on_resume(tmp_path):
+    soil = tmp_path / "my_soil.json"
+    _soil_json(soil, 2000.0)
+    text = 'modes = ["min-time-direct"]\n[grid]\ndig_x = [7.0, 7.6]\nsoil = ["loam", "my_soil.json"]\n'
+    _prepare(tmp_path / "lib", _spec(tmp_path, text))
+    _soil_json(soil, 2000.0)  # rewritten, the same soil: resumes
+    _prepare(tmp_path / "lib", _spec(tmp_path, text))
+    _soil_json(soil, 2600.0)
+    with pytest.raises(LibraryError, match=r"spec\.toml: \[grid\] soil .*my_soil\.json: the file changed since"):
+        _prepare(tmp_path / "lib", _spec(tmp_path, text))
+
+
+def test_a_library_without_its_soil_copy_names_the_missing_file(tmp_path):
+    """A library built before soil files were copied reads the original; gone, it is named (was '[Errno 2]')."""
+    from excavator_pin.libraryspec import soil_file
+
+    with pytest.raises(LibrarySpecError, match=r"soil file /nowhere/s\.json \(a soil of the library's plans\): not"):
+        soil_file(tmp_path / "base" / "script.toml", "/nowhere/s.json")
