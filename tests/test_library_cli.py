@@ -349,3 +349,21 @@ def test_a_library_without_its_soil_copy_names_the_missing_file(tmp_path):
 
     with pytest.raises(LibrarySpecError, match=r"soil file /nowhere/s\.json \(a soil of the library's plans\): not"):
         soil_file(tmp_path / "base" / "script.toml", "/nowhere/s.json")
+
+
+def test_query_names_a_missing_soil_as_an_option_and_finds_a_soil_file_by_its_name(tmp_path):
+    from types import SimpleNamespace
+
+    from excavator_pin.cli.library import _check_given
+
+    soil = str(tmp_path / "site" / "my_soil.json")
+    grid = {"dig_x": [7.0], "dig_depth": [0.0], "truck_swing": [1.5], "truck_distance": [6.0], "soil": ["loam", soil]}
+    lib = SimpleNamespace(
+        folder=tmp_path / "lib", fits={("min-time", "loam"): 1}, manifest={"grid": grid, "modes": ["min-time"]}
+    )
+    asked = dict.fromkeys(("dig_x", "dig_depth", "truck_swing", "truck_distance"))
+    with pytest.raises(LibraryError, match=r"varies soil: give --soil \(its soils: loam, my_soil\.json\)"):
+        _check_given(lib, asked, None, None)  # (was "soil: give one of [...]", by the API's name)
+    assert _check_given(lib, asked, None, "my_soil.json") == soil  # from another folder, by the file's name
+    assert _check_given(lib, asked, None, "loam") == "loam"
+    assert _check_given(lib, asked, None, "other.json") == "other.json"  # (the query names it as not in the library)

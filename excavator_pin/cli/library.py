@@ -223,13 +223,13 @@ def _query(args: argparse.Namespace) -> int:
         except ExcavatorPinError as exc:
             option = str(exc).split(" ", 1)[0]
             raise type(exc)(f"--{option.replace('_', '-')}: {exc}") from None
-        _check_given(lib, asked, args.mode)
+        soil = _check_given(lib, asked, args.mode, args.soil)
         result = lib.query(
             dig_x=args.dig_x,
             dig_depth=args.dig_depth,
             truck_swing=args.truck_swing,
             truck_distance=args.truck_distance,
-            soil=args.soil,
+            soil=soil,
             mode=args.mode,
             polish=args.polish,
             extrapolate=args.extrapolate,
@@ -297,23 +297,35 @@ def _query(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_given(lib, asked: dict, mode: str | None) -> None:
-    """Every parameter the library varies must be given: all the missing ones are named, as options."""
+def _check_given(lib, asked: dict, mode: str | None, soil: str | None) -> str | None:
+    """Every parameter the library varies must be given: all the missing ones are named, as options. Returns
+    the soil to query: ``soil``, or the library's soil file of that name (``--soil my_soil.json`` from any
+    folder, the file's name being unique among the library's soils)."""
     from ..libraryindex import LibraryError
     from ..libraryranges import successful_values
+    from ..soil import PRESETS
 
     if not lib.fits:
         raise LibraryError(f"{lib.folder}: not fitted yet (run: excavator-pin library fit {lib.folder})")
     grid = lib.manifest["grid"]
     mode = mode or lib.manifest["modes"][0]
     missing = [k for k, v in asked.items() if v is None and len(grid.get(k, ())) > 1]
+    names = [s if s in PRESETS else Path(s).name for s in grid["soil"]]
+    spans = [successful_values(lib.fits, mode, k, grid) for k in missing]
+    if soil is None and len(grid["soil"]) > 1:
+        missing.append("soil")
+        spans.append(f"its soils: {', '.join(names)}")
     if missing:
         options = [f"--{k.replace('_', '-')}" for k in missing]
-        spans = [successful_values(lib.fits, mode, k, grid) for k in missing]
         common = f"the library's successful {mode} plans span "
-        if all(t.startswith(common) for t in spans):
-            spans = [common + "; ".join(t.removeprefix(common) for t in spans)]
+        if sum(t.startswith(common) for t in spans) > 1:
+            first = next(i for i, t in enumerate(spans) if t.startswith(common))
+            joined = common + "; ".join(t.removeprefix(common) for t in spans if t.startswith(common))
+            spans = [joined if i == first else t for i, t in enumerate(spans) if i == first or not t.startswith(common)]
         raise LibraryError(f"{lib.folder} varies {', '.join(missing)}: give {', '.join(options)} ({'; '.join(spans)})")
+    if soil is not None and soil not in PRESETS and not Path(soil).is_file() and names.count(Path(soil).name) == 1:
+        return grid["soil"][names.index(Path(soil).name)]
+    return soil
 
 
 def add_commands(sub) -> None:
