@@ -367,3 +367,26 @@ def test_query_names_a_missing_soil_as_an_option_and_finds_a_soil_file_by_its_na
     assert _check_given(lib, asked, None, "my_soil.json") == soil  # from another folder, by the file's name
     assert _check_given(lib, asked, None, "loam") == "loam"
     assert _check_given(lib, asked, None, "other.json") == "other.json"  # (the query names it as not in the library)
+
+
+def test_a_failed_polish_does_not_suggest_polishing(fitted_copy, tmp_path, capsys, monkeypatch):
+    """A generated motion that breaks a limit suggests --polish; a polished plan that failed did not need that."""
+    from dataclasses import replace
+
+    from excavator_pin.library import MotionLibrary
+
+    real = MotionLibrary.query
+
+    def failed(self, *a, polished=False, **k):
+        r = real(self, *a, **k)
+        r.phases[1] = replace(r.phases[1], success=False, message="lift: made to fail by the test")
+        r.provenance["library"].update(polished=polished, polish_time_s=0.1)
+        return r
+
+    argv = ["library", "query", str(fitted_copy), "--dig-x", "7.3", "--truck-swing", "1.4", "--no-figures"]
+    monkeypatch.setattr(MotionLibrary, "query", lambda self, *a, **k: failed(self, *a, polished=True, **k))
+    rc, _, err = _cli(capsys, *argv, "--out", str(tmp_path / "q1"))
+    assert rc == 1 and "the polished plan failed in " in err and "--polish plans it" not in err
+    monkeypatch.setattr(MotionLibrary, "query", lambda self, *a, **k: failed(self, *a, **k))
+    rc, _, err = _cli(capsys, *argv, "--out", str(tmp_path / "q2"))
+    assert rc == 1 and "the generated motion breaks a limit in " in err and "; --polish plans it from there" in err
