@@ -263,8 +263,15 @@ def _prepare(libdir: Path, spec: LibrarySpec):
     from .model import load_model
     from .script import load_script
 
-    model = load_model(spec.model)
-    script = base_script(spec, model)
+    try:
+        model = load_model(spec.model)
+    except ExcavatorPinError as exc:  # (said with the spec's field: the folder alone does not say why it is read)
+        raise LibraryError(f"{spec.path}: model = {spec.model}: {str(exc).removeprefix(f'{spec.model}: ')}") from None
+    try:
+        script = base_script(spec, model)
+    except ExcavatorPinError as exc:
+        what = f"script = {spec.script}" if spec.script is not None else f"the base script (the {model.name} cycle)"
+        raise LibraryError(f"{spec.path}: {what}: {str(exc).removeprefix(f'{spec.script}: ')}") from None
     sha = model_fingerprint(model)
     manifest_path = libdir / MANIFEST
     if libdir.exists() and not libdir.is_dir():

@@ -19,6 +19,7 @@ import math
 
 import numpy as np
 
+from .errors import ExcavatorPinError
 from .libraryspec import UNITS, LibrarySpecError
 from .model import ExcavatorModel
 from .script import MotionScript
@@ -65,7 +66,13 @@ def _check_trucks(grid: dict, model: ExcavatorModel, script: MotionScript, where
     foot = machine_footprint(model)
     for d in grid.get("truck_distance", [script.truck["distance"]]):
         for sw in grid.get("truck_swing", [script.truck["swing"]]):
-            problems = placement_problems(Truck.from_dict({**script.truck, "distance": d, "swing": sw}), foot)
+            try:
+                truck = Truck.from_dict({**script.truck, "distance": d, "swing": sw})
+            except ExcavatorPinError as exc:  # (a box over the swing axis is refused by Truck itself)
+                raise LibrarySpecError(
+                    f"{where}: [grid] truck_distance = {d:g} m, truck_swing = {sw:g} rad: {exc}"
+                ) from None
+            problems = placement_problems(truck, foot)
             if problems:
                 raise LibrarySpecError(
                     f"{where}: [grid] truck_distance = {d:g} m, truck_swing = {sw:g} rad: the truck would stand on "

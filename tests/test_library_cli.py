@@ -17,6 +17,7 @@ import time
 import pytest
 
 from excavator_pin import librarybuild
+from excavator_pin.errors import ExcavatorPinError
 from excavator_pin.librarybuild import MANIFEST, LibraryError, _prepare, build_library, read_index
 from excavator_pin.libraryspec import (
     LibrarySpecError,
@@ -390,3 +391,31 @@ def test_a_failed_polish_does_not_suggest_polishing(fitted_copy, tmp_path, capsy
     monkeypatch.setattr(MotionLibrary, "query", lambda self, *a, **k: failed(self, *a, **k))
     rc, _, err = _cli(capsys, *argv, "--out", str(tmp_path / "q2"))
     assert rc == 1 and "the generated motion breaks a limit in " in err and "; --polish plans it from there" in err
+
+
+def test_a_truck_box_over_the_swing_axis_names_the_spec(tmp_path):
+    """Truck refuses such a box itself: its message had neither the spec nor [grid]."""
+    p = tmp_path / "spec.toml"
+    p.write_text('modes = ["min-time-direct"]\n[grid]\ntruck_distance = [1.0, 6.0]\n')
+    with pytest.raises(
+        ExcavatorPinError, match=r"spec\.toml: \[grid\] truck_distance = 1 m, truck_swing = .* swing axis"
+    ):
+        build_library(load_spec(p), tmp_path / "lib")
+    assert not (tmp_path / "lib").exists()
+
+
+@pytest.mark.parametrize(
+    "line, file, match",
+    [
+        ('model = "notmodel"', "notmodel/readme.txt", r"spec\.toml: model = .*notmodel: no machine\.toml"),
+        ('script = "bad.toml"', "bad.toml", r"spec\.toml: script = .*bad\.toml: \[dig\] field 'end' missing"),
+    ],
+)
+def test_the_specs_model_and_script_errors_name_the_spec_field(tmp_path, line, file, match):
+    (tmp_path / file).parent.mkdir(parents=True, exist_ok=True)
+    (tmp_path / file).write_text("[dig]\nstart = { x = 7 }\n")
+    p = tmp_path / "spec.toml"
+    p.write_text(f'{line}\nmodes = ["min-time-direct"]\n[grid]\ndig_x = [7.0, 7.6]\n')
+    with pytest.raises(ExcavatorPinError, match=match) as exc:
+        build_library(load_spec(p), tmp_path / "lib")
+    assert str(exc.value).count(str(tmp_path / file.split("/")[0])) == 1  # the path once, not twice
