@@ -419,3 +419,14 @@ def test_the_specs_model_and_script_errors_name_the_spec_field(tmp_path, line, f
     with pytest.raises(ExcavatorPinError, match=match) as exc:
         build_library(load_spec(p), tmp_path / "lib")
     assert str(exc.value).count(str(tmp_path / file.split("/")[0])) == 1  # the path once, not twice
+
+
+def test_query_of_a_library_without_a_successful_plan_says_so(tmp_path, capsys):
+    """Not 'not fitted yet (run: library fit)': the fit would refuse it too."""
+    lib = tmp_path / "lib"
+    _prepare(lib, _spec(tmp_path, 'modes = ["min-time-direct"]\n[grid]\ndig_x = [7.0, 7.6]\n'))
+    line = {"key": "k", "mode": "min-time-direct", "params": {}, "folder": None, "success": False, "message": "x"}
+    line.update(duration_s=None, objective_s=None, solve_time_s=None)
+    (lib / "index.jsonl").write_text(json.dumps(line) + "\n")
+    rc, _, err = _cli(capsys, "library", "query", str(lib), "--dig-x", "7.3", "--out", str(tmp_path / "q"))
+    assert rc == 2 and "no plan of the library succeeded (1 failed;" in err and "index.jsonl" in err

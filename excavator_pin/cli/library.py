@@ -306,6 +306,14 @@ def _check_given(lib, asked: dict, mode: str | None, soil: str | None) -> str | 
     from ..soil import PRESETS
 
     if not lib.fits:
+        from ..librarybuild import read_index
+
+        entries = read_index(lib.folder)[0].values()
+        if not any(e["success"] for e in entries):
+            raise LibraryError(
+                f"{lib.folder}: no plan of the library succeeded ({len(entries)} failed; their messages are in "
+                f"{lib.folder}/index.jsonl): nothing to generate from"
+            )
         raise LibraryError(f"{lib.folder}: not fitted yet (run: excavator-pin library fit {lib.folder})")
     grid = lib.manifest["grid"]
     mode = mode or lib.manifest["modes"][0]
