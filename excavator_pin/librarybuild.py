@@ -288,7 +288,7 @@ def _prepare(libdir: Path, spec: LibrarySpec):
                 f"({old.get('model', {}).get('folder')}); this spec plans {model.name} ({model.folder}) or its files "
                 "changed: choose another --out"
             )
-    elif libdir.is_dir() and any(libdir.iterdir()):
+    elif libdir.is_dir() and any(libdir.iterdir()) and not _unfinished(libdir):
         raise LibraryError(f"--out {libdir}: exists, is not empty and holds no {MANIFEST}: not a motion library")
     grid = resolve_grid(spec, model, script)
     base = base_parameters(model, script)
@@ -301,20 +301,6 @@ def _prepare(libdir: Path, spec: LibrarySpec):
             f"this spec's is {script.path}: choose another --out"
         )
     source = str(old.get("base_script", {}).get("source")) if old is not None else str(script.path)
-    libdir.mkdir(parents=True, exist_ok=True)
-    if old is None:
-        mfolder = libdir / "model"
-        for name, data in _model_files(model).items():
-            (mfolder / name).parent.mkdir(parents=True, exist_ok=True)
-            (mfolder / name).write_bytes(data)
-        (libdir / "base").mkdir(exist_ok=True)
-        for name, data in files.items():
-            (libdir / "base" / name).write_bytes(data)
-        write_text(libdir / "base" / "script.toml", base_text)
-    for soil in grid["soil"]:
-        _keep_soil(libdir, soil, spec.path)
-    model = load_model(libdir / "model")  # queries and provenance use the library's copy
-    script = load_script(model, libdir / "base" / "script.toml")
     manifest = {
         "format": 1,
         "package_version": package_version(),
@@ -325,8 +311,61 @@ def _prepare(libdir: Path, spec: LibrarySpec):
         "model": {"name": model.name, "folder": str((libdir / "model").resolve()), "sha256": sha},
         "base_script": {"source": source, "text": base_text},
     }
-    write_json(manifest_path, manifest)
+    if old is None:  # made whole in a staging folder and renamed into place: a kill leaves no half library
+        _create(libdir, _model_files(model), {**files, "script.toml": base_text.encode()}, grid["soil"], spec, manifest)
+    else:
+        for soil in grid["soil"]:
+            _keep_soil(libdir, soil, spec.path)
+        write_json(manifest_path, manifest)
+    model = load_model(libdir / "model")  # queries and provenance use the library's copy
+    script = load_script(model, libdir / "base" / "script.toml")
     return model, script, manifest
+
+
+#: what a library folder holds before its manifest (a kill while an older version made it left these)
+_SKELETON = {"model", "base", ".lock"}
+
+
+def _unfinished(libdir: Path) -> bool:
+    """Whether ``libdir`` holds only the start of a library an older build was killed while making (its model
+    copy and base script, no manifest, no plan): it is removed and made again. Anything else is kept."""
+    names = {p.name for p in libdir.iterdir()}
+    head = libdir / "base" / "script.toml"
+    if not names <= _SKELETON or "base" not in names:
+        return False
+    try:
+        ours = head.read_text().startswith("# Motion script of the base of a motion library")
+    except OSError:
+        return False
+    if ours:
+        for name in ("model", "base"):
+            shutil.rmtree(libdir / name, ignore_errors=True)
+    return ours
+
+
+def _create(libdir: Path, model_files: dict, base_files: dict, soils: list, spec: LibrarySpec, manifest: dict) -> None:
+    """Write a new library (model copy, base script and its files, soil copies, manifest) in a staging folder
+    beside ``libdir`` and rename it into place (onto ``libdir`` if that is an empty folder)."""
+    libdir.parent.mkdir(parents=True, exist_ok=True)
+    for stale in libdir.parent.glob(f".{libdir.name}.partial-*"):  # left by a kill
+        shutil.rmtree(stale, ignore_errors=True)
+    stage = Path(tempfile.mkdtemp(prefix=f".{libdir.name}.partial-", dir=libdir.parent))
+    try:
+        for folder, content in (("model", model_files), ("base", base_files)):
+            for name, data in content.items():
+                (stage / folder / name).parent.mkdir(parents=True, exist_ok=True)
+                (stage / folder / name).write_bytes(data)
+        for soil in soils:
+            _keep_soil(stage, soil, spec.path)
+        write_json(stage / MANIFEST, manifest)
+        if libdir.is_dir():
+            (libdir / ".lock").unlink(missing_ok=True)
+        try:
+            os.replace(stage, libdir)
+        except OSError as exc:
+            raise LibraryError(f"--out {libdir}: could not be made ({exc}; another build made it meanwhile?)") from None
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
 
 
 @contextlib.contextmanager

@@ -292,7 +292,9 @@ def test_an_interrupted_build_says_how_many_plans_are_stored(library_built, tmp_
     monkeypatch.setattr(librarybuild, "build_library", interrupted)
     rc, _, err = _cli(capsys, "library", "build", str(library_built["spec"]), "--out", str(lib))
     assert rc == 143
-    assert f"stored in {lib} ({n} plans in its index); run the same command again" in err
+    assert f"stored in {lib} ({n} in its index); run the same command again" in err
+    rc, _, err = _cli(capsys, "library", "build", str(library_built["spec"]), "--out", str(tmp_path / "new"))
+    assert rc == 143 and f"interrupted: before {tmp_path / 'new'} was made; run the same" in err
 
 
 # -- soil files: the library keeps its own copy ---------------------------------------------------------------------
@@ -430,3 +432,54 @@ def test_query_of_a_library_without_a_successful_plan_says_so(tmp_path, capsys):
     (lib / "index.jsonl").write_text(json.dumps(line) + "\n")
     rc, _, err = _cli(capsys, "library", "query", str(lib), "--dig-x", "7.3", "--out", str(tmp_path / "q"))
     assert rc == 2 and "no plan of the library succeeded (1 failed;" in err and "index.jsonl" in err
+
+
+# -- a new library is made whole: a kill while it is made leaves nothing the next build refuses ---------------------
+
+
+class _Killed(BaseException):
+    pass
+
+
+def test_a_build_killed_while_making_its_library_runs_again(tmp_path, monkeypatch):
+    """SIGINT 1.5 s into a new build (while the model was copied) left model/ and base/ without library.json,
+    and the same command then said 'exists, is not empty and holds no library.json: not a motion library'."""
+    spec = _spec(tmp_path, 'modes = ["min-time-direct"]\n[grid]\ndig_x = [7.0, 7.6]\n')
+    lib = tmp_path / "lib"
+    real = librarybuild.write_json
+
+    def killed(path, data):
+        if path.name == MANIFEST:
+            raise _Killed
+        return real(path, data)
+
+    monkeypatch.setattr(librarybuild, "write_json", killed)
+    with pytest.raises(_Killed):
+        _prepare(lib, spec)
+    assert not lib.exists() and not list(tmp_path.glob(".lib.partial-*"))
+    monkeypatch.setattr(librarybuild, "write_json", real)
+    _prepare(lib, spec)
+    assert (lib / MANIFEST).is_file() and (lib / "model" / "machine.toml").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["lib", "spec.toml"]
+
+
+def test_the_start_of_a_library_an_older_build_left_is_made_again_but_other_files_are_kept(tmp_path):
+    spec = _spec(tmp_path, 'modes = ["min-time-direct"]\n[grid]\ndig_x = [7.0, 7.6]\n')
+    lib = tmp_path / "lib"
+    (lib / "model").mkdir(parents=True)
+    (lib / "model" / "machine.toml").write_text("half")
+    (lib / "base").mkdir()
+    (lib / "base" / "script.toml").write_text("# Motion script of the base of a motion library (excavator-pin)\n")
+    _prepare(lib, spec)
+    assert (lib / MANIFEST).is_file() and (lib / "model" / "machine.toml").read_text() != "half"
+
+    other = tmp_path / "other"
+    (other / "base").mkdir(parents=True)
+    (other / "base" / "script.toml").write_text("[dig]\n")  # not ours
+    with pytest.raises(LibraryError, match="holds no library.json: not a motion library"):
+        _prepare(other, spec)
+    assert (other / "base" / "script.toml").read_text() == "[dig]\n"
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    _prepare(empty, spec)  # an empty folder made beforehand
+    assert (empty / MANIFEST).is_file()

@@ -81,13 +81,13 @@ def _build(args: argparse.Namespace) -> int:
         )
     except Interrupted as exc:
         bar.close()
-        stored = ""
         if Path(args.out, "library.json").is_file():
             entries, _ = read_index(args.out)
-            stored = f" ({len(entries)} plan{'s' if len(entries) != 1 else ''} in its index)"
+            stored = f"every plan finished so far is stored in {args.out} ({len(entries)} in its index)"
+        else:
+            stored = f"before {args.out} was made"
         print(
-            f"excavator-pin: library build interrupted: every plan finished so far is stored in {args.out}{stored}; "
-            "run the same command again to plan the rest",
+            f"excavator-pin: library build interrupted: {stored}; run the same command again to plan the rest",
             file=sys.stderr,
         )
         return 128 + exc.signum
