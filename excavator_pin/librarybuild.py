@@ -149,7 +149,9 @@ class BuildReport:
         worker's first plan (its warm-up: imports, the numba kernels loaded or compiled), which is in
         warmup_wall_s / warmup_cpu_s (also only if it succeeded: a failed plan, e.g. one the script check
         refused in milliseconds, says nothing about the cost of a plan); failures: the first few
-        ``(task and folder, message)`` of this run's failed plans (:attr:`Task.label`, ``plans/MODE/HASH``).
+        ``(task and folder, message)`` of this run's failed plans (:attr:`Task.label`, ``plans/MODE/HASH``);
+        recovered: entries taken from committed folders the index lacked; missing: successful entries whose
+        folder was gone, planned again.
     """
 
     libdir: Path
@@ -160,6 +162,7 @@ class BuildReport:
     wall_s: float = 0.0
     workers: int = 0
     recovered: int = 0
+    missing: int = 0
     dropped: int = 0
     task_wall_s: list = field(default_factory=list)
     task_cpu_s: list = field(default_factory=list)
@@ -200,6 +203,7 @@ class BuildReport:
             "failed": self.failed,
             "failures": [list(f) for f in self.failures],
             "recovered": self.recovered,
+            "missing": self.missing,
             "workers": self.workers,
             "wall_s": self.wall_s,
             "plans_per_s_per_worker": self.throughput,
@@ -575,6 +579,10 @@ def build_library(
                     if e.get("key") == t.key:
                         entries[t.key] = e
                         rep.recovered += 1
+        for k, e in list(entries.items()):  # a successful plan whose folder is gone (deleted, a partial copy)
+            if e["success"] and not (e.get("folder") and (libdir / e["folder"] / "result.json").is_file()):
+                del entries[k]
+                rep.missing += 1
         if retry_failed:
             entries = {k: e for k, e in entries.items() if e["success"]}
         write_text(libdir / INDEX, "".join(dumps(e) + "\n" for e in entries.values()))

@@ -483,3 +483,16 @@ def test_the_start_of_a_library_an_older_build_left_is_made_again_but_other_file
     empty.mkdir()
     _prepare(empty, spec)  # an empty folder made beforehand
     assert (empty / MANIFEST).is_file()
+
+
+def test_a_plan_whose_folder_is_gone_is_planned_again(library_built, tmp_path):
+    """The index said done, the folder was deleted (or not copied): the build said '6 already done' for ever."""
+    lib = tmp_path / "lib"
+    shutil.copytree(library_built["lib"], lib, ignore=shutil.ignore_patterns(".lock"))
+    entries = [e for e in read_index(lib)[0].values() if e["success"]]
+    shutil.rmtree(lib / entries[0]["folder"])
+    rep = build_library(load_spec(library_built["spec"]), lib, workers=1)
+    assert rep.missing == 1 and rep.planned == 1 and rep.skipped == rep.total - 1
+    assert (lib / entries[0]["folder"] / "result.json").is_file()
+    again = read_index(lib)[0]
+    assert len(again) == rep.total and again[entries[0]["key"]]["success"]

@@ -95,7 +95,9 @@ def _build(args: argparse.Namespace) -> int:
     d = rep.to_dict()
     print(
         f"library {args.out}: {rep.total} tasks; {rep.skipped} already done, {rep.planned} planned now "
-        f"({rep.failed} failed)" + (f", {rep.recovered} recovered from their folders" if rep.recovered else "")
+        f"({rep.failed} failed)"
+        + (f", {rep.recovered} recovered from their folders" if rep.recovered else "")
+        + (f"; {rep.missing} planned again: the index had them, their folders were gone" if rep.missing else "")
     )
     if rep.planned:
         timed = len(rep.task_wall_s) or len(rep.warmup_wall_s)
