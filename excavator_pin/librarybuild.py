@@ -2,7 +2,9 @@
 
 The library folder ``LIBDIR``:
 
-* ``library.json``: the manifest (spec, full grid, model name and hash, the base script's hash);
+* ``library.json``: the manifest (spec, full grid, model name and hash, the base script's hash); ``grid``
+  holds every value of every build (a query must give a parameter that varies there), ``build_grid`` the
+  last spec's;
 * ``model/``: a copy of the model's files, ``base/script.toml``: the base script, self-contained (the
   queries and the fit read these, so the library does not depend on the original folders);
 * ``plans/MODE/HASH/``: one result folder per finished plan, as ``excavator-pin plan`` writes it
@@ -305,12 +307,14 @@ def _prepare(libdir: Path, spec: LibrarySpec):
             f"this spec's is {script.path}: choose another --out"
         )
     source = str(old.get("base_script", {}).get("source")) if old is not None else str(script.path)
+    held = old.get("grid", {}) if old is not None else {}  # a grid that shrinks keeps what the library holds
     manifest = {
         "format": 1,
         "package_version": package_version(),
         "spec": spec.to_dict(),
         "modes": sorted(set(spec.modes) | set(old.get("modes", []) if old else [])),
-        "grid": grid,
+        "grid": {k: sorted(set(v) | set(held.get(k, []))) for k, v in grid.items()},
+        "build_grid": grid,
         "base": base,
         "model": {"name": model.name, "folder": str((libdir / "model").resolve()), "sha256": sha},
         "base_script": {"source": source, "text": base_text},
@@ -569,7 +573,7 @@ def build_library(
         for stale in libdir.glob("plans/*/.*.partial-*"):
             shutil.rmtree(stale, ignore_errors=True)
         entries, rep.dropped = read_index(libdir)
-        every = tasks(spec, manifest["grid"])
+        every = tasks(spec, manifest["build_grid"])  # this spec's tasks ("grid": every build's values)
         rep.total = len(every)
         for t in every:  # committed folders whose entry did not reach the index
             ef = libdir / t.folder / "entry.json"

@@ -496,3 +496,14 @@ def test_a_plan_whose_folder_is_gone_is_planned_again(library_built, tmp_path):
     assert (lib / entries[0]["folder"] / "result.json").is_file()
     again = read_index(lib)[0]
     assert len(again) == rep.total and again[entries[0]["key"]]["success"]
+
+
+def test_a_shrunk_grid_keeps_what_the_library_holds_for_its_queries(tmp_path):
+    """A spec with fewer values than the library's plans: its grid said truck_swing = [1.2] only, and a query
+    without --truck-swing was silently generated at 1.2 from a fit over truck_swing 1.2 .. 1.5708."""
+    lib = tmp_path / "lib"
+    _prepare(lib, _spec(tmp_path, "[grid]\ndig_x = [7.0, 7.6]\ntruck_swing = [1.2, 1.5708]\n", "a.toml"))
+    _, _, manifest = _prepare(lib, _spec(tmp_path, "[grid]\ndig_x = [7.0, 7.3]\ntruck_swing = [1.2]\n", "b.toml"))
+    assert manifest["grid"]["truck_swing"] == [1.2, 1.5708] and manifest["grid"]["dig_x"] == [7.0, 7.3, 7.6]
+    assert manifest["build_grid"]["truck_swing"] == [1.2] and manifest["build_grid"]["dig_x"] == [7.0, 7.3]
+    assert json.loads((lib / MANIFEST).read_text())["grid"] == manifest["grid"]
