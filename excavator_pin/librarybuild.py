@@ -477,6 +477,7 @@ def _probe_scheduler(scheduler: str, timeout: float) -> None:
     """Connect to ``scheduler`` and read its handshake within ``timeout`` s (Dask's own connect waits for the
     handshake of a server that does not speak its protocol forever, or reads its bytes as a frame length)."""
     import asyncio
+    import concurrent.futures
 
     from distributed.comm import connect
 
@@ -485,8 +486,9 @@ def _probe_scheduler(scheduler: str, timeout: float) -> None:
         await comm.close()
 
     what = f"--scheduler {scheduler}"
-    try:
-        asyncio.run(asyncio.wait_for(probe(), timeout))
+    try:  # on a thread of its own: the caller may be inside an event loop (a notebook)
+        with concurrent.futures.ThreadPoolExecutor(1) as pool:
+            pool.submit(lambda: asyncio.run(asyncio.wait_for(probe(), timeout))).result()
     except (TimeoutError, asyncio.TimeoutError):
         raise LibraryError(
             f"{what}: no Dask scheduler answered there within {timeout:g} s (is it the scheduler's port, e.g. 8786, "

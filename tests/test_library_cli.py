@@ -507,3 +507,20 @@ def test_a_shrunk_grid_keeps_what_the_library_holds_for_its_queries(tmp_path):
     assert manifest["grid"]["truck_swing"] == [1.2, 1.5708] and manifest["grid"]["dig_x"] == [7.0, 7.3, 7.6]
     assert manifest["build_grid"]["truck_swing"] == [1.2] and manifest["build_grid"]["dig_x"] == [7.0, 7.3]
     assert json.loads((lib / MANIFEST).read_text())["grid"] == manifest["grid"]
+
+
+def test_the_scheduler_probe_runs_inside_an_event_loop(monkeypatch):
+    """A notebook calls build_library inside a running event loop: asyncio.run there raised RuntimeError."""
+    import asyncio
+
+    monkeypatch.setattr(librarybuild, "SCHEDULER_TIMEOUT_S", 1.0)
+    server = _Server()
+
+    async def in_a_loop():
+        with pytest.raises(LibraryError, match="no Dask scheduler answered there within 1 s"):
+            librarybuild._probe_scheduler(server.address, 1.0)
+
+    try:
+        asyncio.run(in_a_loop())
+    finally:
+        server.close()
