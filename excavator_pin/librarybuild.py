@@ -354,10 +354,13 @@ def _unfinished(libdir: Path) -> bool:
 def _create(libdir: Path, model_files: dict, base_files: dict, soils: list, spec: LibrarySpec, manifest: dict) -> None:
     """Write a new library (model copy, base script and its files, soil copies, manifest) in a staging folder
     beside ``libdir`` and rename it into place (onto ``libdir`` if that is an empty folder)."""
-    libdir.parent.mkdir(parents=True, exist_ok=True)
-    for stale in libdir.parent.glob(f".{libdir.name}.partial-*"):  # left by a kill
-        shutil.rmtree(stale, ignore_errors=True)
-    stage = Path(tempfile.mkdtemp(prefix=f".{libdir.name}.partial-", dir=libdir.parent))
+    try:
+        libdir.parent.mkdir(parents=True, exist_ok=True)
+        for stale in libdir.parent.glob(f".{libdir.name}.partial-*"):  # left by a kill
+            shutil.rmtree(stale, ignore_errors=True)
+        stage = Path(tempfile.mkdtemp(prefix=f".{libdir.name}.partial-", dir=libdir.parent))
+    except OSError as exc:
+        raise LibraryError(f"--out {libdir}: cannot make a folder in {libdir.parent} ({exc.strerror})") from None
     try:
         for folder, content in (("model", model_files), ("base", base_files)):
             for name, data in content.items():

@@ -524,3 +524,10 @@ def test_the_scheduler_probe_runs_inside_an_event_loop(monkeypatch):
         asyncio.run(in_a_loop())
     finally:
         server.close()
+
+
+def test_a_library_folder_that_cannot_be_made_is_named(tmp_path):
+    (tmp_path / "file").write_text("x")
+    spec = _spec(tmp_path, 'modes = ["min-time-direct"]\n[grid]\ndig_x = [7.0, 7.6]\n')
+    with pytest.raises(LibraryError, match=r"--out .*file/lib: cannot make a folder in .*file \("):
+        _prepare(tmp_path / "file" / "lib", spec)  # (was '[Errno 20] ...: .../.lib.partial-...')
