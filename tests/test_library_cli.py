@@ -245,6 +245,8 @@ def test_query_names_every_missing_parameter_as_an_option(fitted_copy, tmp_path,
     assert "give --dig-x, --truck-swing (" in err  # (was "dig_x: give a value", one parameter per attempt)
     assert "dig_x 7 .. 7.6 m; truck_swing 1.3 .. 1.5708 rad" in err
     assert not (tmp_path / "q").exists()
+    rc, _, err = _cli(capsys, "library", "query", str(fitted_copy), "--mode", "min-time", "--out", str(tmp_path / "q"))
+    assert rc == 2 and f"--mode min-time: the library {fitted_copy} holds min-time-direct" in err
 
 
 def test_query_of_an_unfitted_library_says_how_to_fit_it(library_built, tmp_path, capsys):

@@ -319,6 +319,8 @@ def _check_given(lib, asked: dict, mode: str | None, soil: str | None) -> str | 
         raise LibraryError(f"{lib.folder}: not fitted yet (run: excavator-pin library fit {lib.folder})")
     grid = lib.manifest["grid"]
     mode = mode or lib.manifest["modes"][0]
+    if mode not in lib.manifest["modes"]:  # (before the missing values: their spans are per mode)
+        raise LibraryError(f"--mode {mode}: the library {lib.folder} holds {', '.join(lib.manifest['modes'])}")
     missing = [k for k, v in asked.items() if v is None and len(grid.get(k, ())) > 1]
     names = [s if s in PRESETS else Path(s).name for s in grid["soil"]]
     spans = [successful_values(lib.fits, mode, k, grid) for k in missing]
