@@ -435,7 +435,7 @@ def soil_file(base_script: str | Path | None, soil: str) -> Path:
     if not path.is_file():
         raise LibrarySpecError(
             f"soil file {soil} (a soil of the library's plans): not found, and the library holds no copy of it "
-            f"(built before soil files were copied into {SOIL_COPIES}/): put the file back there"
+            f"(built before soil files were copied into {SOIL_COPIES}/): put the file back at that path"
         )
     return path
 
