@@ -1,9 +1,10 @@
 """The motion library's command line and build edges a new user meets (issue 14, third new-user pass).
 
-A mode added to an existing library, a ``--scheduler`` that is malformed, silent, not a Dask scheduler or
-has no workers, the cold-plan command of a task's script, failed plans named by their parameters, and the
-query's checks of its options. No test here plans a library: the CLI tests use the session's library of
-conftest.py (``library_built``, copied before it is touched).
+A mode added to an existing library, a shrunk grid, a build killed while it makes its folder, a plan folder
+deleted after the build, soil files kept in the library, a ``--scheduler`` that is malformed, silent, not a
+Dask scheduler or has no workers, the cold-plan command of a task's script, failed plans named by their
+parameters, and the query's checks of its options. Two tests plan (one unreachable task, one task again on
+one worker); the CLI tests use a copy of the session's library of conftest.py (``library_built``).
 """
 
 from __future__ import annotations
