@@ -42,7 +42,7 @@ from .librarycheck import check_generated, retimed
 from .libraryfit import GroupFit, group_file
 from .libraryindex import read_hessians
 from .librarypolish import polish_cycle, polish_starts
-from .libraryranges import outside_fit, successful_values
+from .libraryranges import check_query_units, outside_fit, successful_values
 from .libraryspec import NUMERIC_KEYS, UNITS, Task, base_parameters, base_poses
 from .librarytask import TaskScripts
 from .model import load_model
@@ -227,13 +227,14 @@ class MotionLibrary:
                             "extrapolate=True / --extrapolate to generate anyway"
                         )
                     raise LibraryError(
-                        f"{k} = {getattr(task, k):g} {UNITS[k]}: the library has only {k} = {v:g} "
+                        f"{k} = {getattr(task, k):.10g} {UNITS[k]}: the library has only {k} = {v:.10g} "
                         f"{UNITS[k]} (extrapolate=True / --extrapolate to generate anyway)"
                     )
             if not g.contains(p):
                 rng = ", ".join(f"{a} {g.lo[i]:g} .. {g.hi[i]:g} {UNITS[a]}" for i, a in enumerate(g.axes))
+                where = ", ".join(f"{a} = {p[i]:.10g}" for i, a in enumerate(g.axes))
                 raise LibraryError(
-                    f"{', '.join(f'{a} = {p[i]:g}' for i, a in enumerate(g.axes))}: outside the hull of the library's "
+                    f"{where}: outside the hull of the library's "
                     f"{len(g.keys)} successful {task.mode} plans ({rng}); extrapolate=True / --extrapolate to "
                     "generate anyway"
                 )
@@ -308,6 +309,7 @@ class MotionLibrary:
             "truck_distance": truck_distance,
             "soil": soil,
         }
+        check_query_units(self.model, {k: params.get(k) for k in NUMERIC_KEYS})  # mm or degrees, named as such
         task = self._task(params, mode)
         if search and not (polish and task.mode == "min-time"):
             raise LibraryError("search: min-time's line search below a polished duration needs polish and min-time")

@@ -297,6 +297,14 @@ def test_query_outside_the_hull_is_refused(motion_library):
         motion_library.query(truck_swing=1.4)
     r = motion_library.query(dig_x=7.65, truck_swing=1.4, extrapolate=True)
     assert r.provenance["library"]["extrapolated"]
+    # the Python API names mm and degrees as the CLI does, extrapolate or not (not "outside the hull")
+    with pytest.raises(LibraryError, match="looks like degrees"):
+        motion_library.query(dig_x=7.3, truck_swing=80.0, extrapolate=True)
+    with pytest.raises(LibraryError, match="dig_x = 7300.*mm"):
+        motion_library.query(dig_x=7300.0, truck_swing=1.4)
+    # a value next to the library's one is told apart from it
+    with pytest.raises(LibraryError, match="truck_distance = 6.0000001 m: the library has only truck_distance = 6 m"):
+        motion_library.query(dig_x=7.3, truck_swing=1.4, truck_distance=6.0000001)
 
 
 def test_query_recheck_is_the_planners(motion_library):
