@@ -17,7 +17,7 @@ import time
 
 import pytest
 
-from excavator_pin import librarybuild
+from excavator_pin import librarybuild, librarystore
 from excavator_pin.errors import ExcavatorPinError
 from excavator_pin.librarybuild import MANIFEST, LibraryError, _prepare, build_library, read_index
 from excavator_pin.libraryspec import (
@@ -449,18 +449,18 @@ def test_a_build_killed_while_making_its_library_runs_again(tmp_path, monkeypatc
     and the same command then said 'exists, is not empty and holds no library.json: not a motion library'."""
     spec = _spec(tmp_path, 'modes = ["min-time-direct"]\n[grid]\ndig_x = [7.0, 7.6]\n')
     lib = tmp_path / "lib"
-    real = librarybuild.write_json
+    real = librarystore.write_json
 
     def killed(path, data):
         if path.name == MANIFEST:
             raise _Killed
         return real(path, data)
 
-    monkeypatch.setattr(librarybuild, "write_json", killed)
+    monkeypatch.setattr(librarystore, "write_json", killed)  # the manifest is written where the folder is made
     with pytest.raises(_Killed):
         _prepare(lib, spec)
     assert not lib.exists() and not list(tmp_path.glob(".lib.partial-*"))
-    monkeypatch.setattr(librarybuild, "write_json", real)
+    monkeypatch.setattr(librarystore, "write_json", real)
     _prepare(lib, spec)
     assert (lib / MANIFEST).is_file() and (lib / "model" / "machine.toml").is_file()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["lib", "spec.toml"]
