@@ -290,8 +290,8 @@ class MotionLibrary:
                 not fitted.
         """
         # with the planner's BLAS threads (``[options] blas_threads`` of the base script, 1 by default): a
-        # query's arrays are small, and an idle OpenBLAS pool's spinning threads cost 9.8 against 6.4 ms CPU
-        # per query in runs of a few seconds (bench_library's new-task pass, p95 against median)
+        # query's arrays are small, and the spinning threads of a 2-thread OpenBLAS pool count in its CPU time
+        # (a query right after a 2-thread matrix product took 16-21 ms CPU against 7 ms without one)
         with blas_threads(self.script.options.blas_threads):
             return self._query(
                 dig_x, dig_depth, truck_swing, truck_distance, soil, mode, polish, extrapolate, retime, search, dense
