@@ -127,7 +127,7 @@ def clients(model, script):
     out = []
     for spec in script.phases:
         c = phase_client(model, spec.name, script, spec.start, spec.end, payload=payload, limits=spec.limits)
-        guess = np.vstack([spec.start, spec.via, spec.end]) if len(spec.via) else None
+        guess = spec.guess()
         out.append((spec, c, BoundaryConditions(spec.start, spec.end), guess))
     return out
 

@@ -411,9 +411,7 @@ def _plan_loaded(model, script: MotionScript, mode, progress, initial, objective
             model, spec.name, script, spec.start, spec.end, payload=payload, soil_model=soil_model, limits=spec.limits
         )
         bc = BoundaryConditions(spec.start, spec.end)
-        guess = None
-        if len(spec.via):
-            guess = np.vstack([spec.start, spec.via, spec.end])
+        guess = spec.guess()
         if progress is not None:
             progress(spec.name, "planning")
         labels = {

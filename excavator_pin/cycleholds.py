@@ -84,5 +84,5 @@ def _effort_rows(client, q: np.ndarray) -> set[str]:
 def failed_at_once(client, bc, spec, script: MotionScript, mode: str, msg: str) -> PhaseResult:
     """The dig failed without a solve, carrying ``msg`` (the initial guess re-checked, as the planner's
     own end-pose check does)."""
-    guess = np.vstack([spec.start, spec.via, spec.end]) if len(spec.via) else None
+    guess = spec.guess()
     return _failed(client, bc, float(spec.tf), script.options, guess, spec.name, mode, msg, time.perf_counter())

@@ -321,8 +321,7 @@ def _polish_loaded(model, script, mode: str, starts: list[PhaseStart], search: b
         """The cold start's path of phase k (its via poses, from the full script), None without via poses."""
         if not full:
             full.append(full_script())
-        sp = full[0].phases[k]
-        return np.vstack([sp.start, sp.via, sp.end]) if len(sp.via) else None
+        return full[0].phases[k].guess()
 
     opts = script.options
     soil_model = SoilModel.for_bucket(script.soil, script.terrain, model.bucket)

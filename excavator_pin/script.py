@@ -88,6 +88,10 @@ class PhaseSpec:
     start_label: str = ""
     end_label: str = ""
 
+    def guess(self) -> np.ndarray | None:
+        """The solvers' initial path through the via poses, (K + 2, 4) from start to end; None without via poses."""
+        return np.vstack([self.start, self.via, self.end]) if len(self.via) else None
+
 
 @dataclass(frozen=True)
 class MotionScript:

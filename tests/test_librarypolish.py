@@ -103,11 +103,6 @@ def _phase_problem(motion_library, script, k, dig=None):
     return client, BoundaryConditions(spec.start, spec.end), spec.tf
 
 
-def _via_path(script, k):
-    sp = script.phases[k]
-    return np.vstack([sp.start, sp.via, sp.end]) if len(sp.via) else None
-
-
 def test_polish_that_fails_is_planned_cold(motion_library, monkeypatch):
     """A phase whose polish fails (here: made to fail) is planned cold as plan_cycle plans it, from the script's
     via poses (read from the full task script, only now), and says so."""
@@ -131,7 +126,7 @@ def test_polish_that_fails_is_planned_cold(motion_library, monkeypatch):
     assert r.provenance["library"]["solved"][0]["solved"].startswith("min-time-direct cold")
     assert len(loads) == 1  # the full script, once, for the cold start's via poses
     script = real_load(loads[0])[0]
-    via = _via_path(script, 0)
+    via = script.phases[0].guess()
     assert via is not None and len(via) > 2
     cold = real(*_phase_problem(motion_library, script, 0), options=script.options, guess=via)
     assert dig.tf == pytest.approx(cold.tf, rel=1e-9) and dig.iterations > cold.iterations

@@ -129,3 +129,14 @@ def test_a_plan_records_its_hydraulics_and_writes_the_circuits_pressures(tmp_pat
     assert back.hydraulics == result.hydraulics
     np.testing.assert_array_equal(back.phases[1].pump_flow, result.phases[1].pump_flow)
     assert back.phases[0].work_mode == "economy"
+
+
+def test_phase_guess_runs_through_the_via_poses(model):
+    """PhaseSpec.guess: start, the via poses in order, end; None for a phase without via poses."""
+    script = load_script(model)
+    dig, lift = script.phases[0], script.phases[1]
+    g = dig.guess()
+    assert len(dig.via) > 0 and g.shape == (len(dig.via) + 2, model.na)
+    assert np.array_equal(g[0], dig.start) and np.array_equal(g[-1], dig.end)
+    assert np.array_equal(g[1:-1], dig.via)
+    assert len(lift.via) == 0 and lift.guess() is None
