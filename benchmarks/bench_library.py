@@ -155,13 +155,20 @@ def _reference_ms() -> float:
         return 1e3 * (time.process_time() - c)
 
 
-def _query_times(lib: MotionLibrary, queries: list[dict], mode: str) -> dict:
-    """Per held-out task (key: its parameters as JSON), CPU and wall times (s): ``first`` its call in the first
-    pass (after :func:`_fresh`), ``new`` the best of its :data:`QUERY_PASSES` calls, each after :func:`_fresh`
-    in a pass of its own over all tasks (what a new task costs; the passes are some seconds apart, so that a
-    stretch of seconds in which the machine runs slow does not set all of a task's calls), ``best`` likewise
-    with the task's caches filled; None for a task refused (outside the hull). ``reference_ms`` (key
-    ``"_reference"``): :func:`_reference_ms` before each pass, the machine's speed beside the figures."""
+def _query_times(lib: MotionLibrary, queries: list[dict], mode: str) -> tuple[dict, list[float]]:
+    """Per held-out task (key: its parameters as JSON), CPU and wall times (s), after a warm-up of the mode's
+    path (the first 3 tasks queried once: a process's first query imports and fills caches): ``first`` its
+    call in the first pass (after :func:`_fresh`), ``new`` the best of its :data:`QUERY_PASSES` calls, each
+    after :func:`_fresh` in a pass of its own over all tasks (what a new task costs; the passes are some
+    seconds apart, so that a stretch of seconds in which the machine runs slow does not set all of a task's
+    calls), ``best`` likewise with the task's caches filled; None for a task refused (outside the hull).
+    Returned with the list of :func:`_reference_ms` before each pass (the machine's speed beside the
+    figures)."""
+    for q in queries[:3]:
+        try:
+            lib.query(**q, mode=mode)
+        except LibraryError:
+            pass
     keys = [json.dumps(q, sort_keys=True) for q in queries]
     new: dict = {k: [] for k in keys}
     best: dict = {k: [] for k in keys}
@@ -182,7 +189,7 @@ def _query_times(lib: MotionLibrary, queries: list[dict], mode: str) -> dict:
                     refused.add(k)
                     continue
                 into[k].append((time.perf_counter() - t, time.process_time() - c))
-    out: dict = {"_reference": reference}
+    out: dict = {}
     for k in keys:
         if k in refused or not new[k]:
             out[k] = None
@@ -195,7 +202,7 @@ def _query_times(lib: MotionLibrary, queries: list[dict], mode: str) -> dict:
             "best_s": min(w for w, _ in best[k]),
             "best_cpu_s": min(c for _, c in best[k]),
         }
-    return out
+    return out, reference
 
 
 def _query_only(lib: MotionLibrary, queries: list[dict], args) -> int:
@@ -208,14 +215,8 @@ def _query_only(lib: MotionLibrary, queries: list[dict], args) -> int:
     ]
     lines.append("|---|---|---|---|---|---|")
     for mode in args.modes:
-        for q in queries[:3]:
-            try:
-                lib.query(**q, mode=mode)
-            except LibraryError:
-                pass
         load0 = os.getloadavg()
-        times = _query_times(lib, queries, mode)
-        reference = times.pop("_reference")
+        times, reference = _query_times(lib, queries, mode)
         rows = [r for r in times.values() if r is not None]
         load1 = os.getloadavg()
         ms = {k: [1e3 * r[k] for r in rows] for k in ("new_cpu_s", "first_cpu_s", "best_cpu_s", "new_s")}
@@ -300,14 +301,8 @@ def main() -> int:
         rows = []
         g = lib.fits[(mode, "loam")]
         refused = []
-        for q in queries[:3]:  # warm-up of this mode's path (the first query of a process imports and fills caches)
-            try:
-                lib.query(**q, mode=mode)
-            except LibraryError:
-                pass
         load_q0 = os.getloadavg()
-        qtimes = _query_times(lib, queries, mode)
-        query_reference = qtimes.pop("_reference")
+        qtimes, query_reference = _query_times(lib, queries, mode)
         load_q1 = os.getloadavg()
         for q in queries:
             try:  # a held-out task outside the hull of this mode's successful plans is refused, not generated
