@@ -293,75 +293,67 @@ class MotionLibrary:
         # query's arrays are small, and the spinning threads of a 2-thread OpenBLAS pool count in its CPU time
         # (a query right after a 2-thread matrix product took 16-21 ms CPU against 7 ms without one)
         with blas_threads(self.script.options.blas_threads):
-            return self._query(
-                dig_x, dig_depth, truck_swing, truck_distance, soil, mode, polish, extrapolate, retime, search, dense
-            )
-
-    def _query(
-        self, dig_x, dig_depth, truck_swing, truck_distance, soil, mode, polish, extrapolate, retime, search, dense
-    ) -> CycleResult:
-        """:meth:`query` (its arguments as there)."""
-        t0 = time.perf_counter()
-        params = {
-            "dig_x": dig_x,
-            "dig_depth": dig_depth,
-            "truck_swing": truck_swing,
-            "truck_distance": truck_distance,
-            "soil": soil,
-        }
-        check_query_units(self.model, {k: params.get(k) for k in NUMERIC_KEYS})  # mm or degrees, named as such
-        task = self._task(params, mode)
-        if search and not (polish and task.mode == "min-time"):
-            raise LibraryError("search: min-time's line search below a polished duration needs polish and min-time")
-        g, p = self._group(task, extrapolate)
-        script = self._fast_task_script(task)  # a polish loads the full script only if a cold start needs it
-        ends = [(s.start, s.end) for s in script.phases]
-        generated = g.predict(p, ends)
-        if retime and task.mode == "min-torque":
-            raise LibraryError("retime: a min-torque motion keeps the script's durations; it cannot be slowed down")
-        grids = None
-        if dense:
-            grids = [s.samples for s in self._starts(g, p, ends, CycleResult(task.mode, [], ""), finest=True)]
-        result = self._recheck(task, script, generated, retime, grids)
-        gen_time = time.perf_counter() - t0
-        record = {
-            "libdir": self._libdir,
-            "task": task.params,
-            "generated": True,
-            "polished": False,
-            "query_time_s": gen_time,
-            "extrapolated": bool(extrapolate and outside_fit(task, g, p)),  # the grade and fixed values too
-            "retimed": {ph.phase: ph.tf / tf for ph, (_, tf) in zip(result.phases, generated) if ph.tf != tf},
-            "dense": bool(dense),
-            "recheck_samples": {
-                sp.name: _recheck_samples(script.options, grids[i] if grids else None)
-                for i, sp in enumerate(script.phases)
-            },
-        }
-        if polish:
-            t1 = time.perf_counter()
-            starts, start_mode = self._polish_starts(task, g, p, ends, result)
-            full = lambda: self._load_task_script(task)[0]  # noqa: E731 (its via poses: only for a cold start)
-            polished = polish_cycle(self.model, script, task.mode, starts, search=search, full_script=full)
-            record.update(
-                polished=True,
-                generated=False,
-                polish_time_s=time.perf_counter() - t1,
-                generated_success=result.success,
-                generated_duration_s=result.duration,
-                asked_mode=task.mode,
-                start_mode=start_mode,
-                solved=polished._polish,
-            )
-            result = polished
-        result.script = "script.toml"
-        if self._provenance is None:
-            self._provenance = provenance(self.model, None, task.mode)
-        result.provenance = {**self._provenance, "mode": result.mode}
-        result.provenance["library"] = record
-        result.warnings = list(script.warnings)
-        result._library_task = task
-        return result
+            t0 = time.perf_counter()
+            params = {
+                "dig_x": dig_x,
+                "dig_depth": dig_depth,
+                "truck_swing": truck_swing,
+                "truck_distance": truck_distance,
+                "soil": soil,
+            }
+            check_query_units(self.model, {k: params.get(k) for k in NUMERIC_KEYS})  # mm or degrees, named as such
+            task = self._task(params, mode)
+            if search and not (polish and task.mode == "min-time"):
+                raise LibraryError("search: min-time's line search below a polished duration needs polish and min-time")
+            g, p = self._group(task, extrapolate)
+            script = self._fast_task_script(task)  # a polish loads the full script only if a cold start needs it
+            ends = [(s.start, s.end) for s in script.phases]
+            generated = g.predict(p, ends)
+            if retime and task.mode == "min-torque":
+                raise LibraryError("retime: a min-torque motion keeps the script's durations; it cannot be slowed down")
+            grids = None
+            if dense:
+                grids = [s.samples for s in self._starts(g, p, ends, CycleResult(task.mode, [], ""), finest=True)]
+            result = self._recheck(task, script, generated, retime, grids)
+            gen_time = time.perf_counter() - t0
+            record = {
+                "libdir": self._libdir,
+                "task": task.params,
+                "generated": True,
+                "polished": False,
+                "query_time_s": gen_time,
+                "extrapolated": bool(extrapolate and outside_fit(task, g, p)),  # the grade and fixed values too
+                "retimed": {ph.phase: ph.tf / tf for ph, (_, tf) in zip(result.phases, generated) if ph.tf != tf},
+                "dense": bool(dense),
+                "recheck_samples": {
+                    sp.name: _recheck_samples(script.options, grids[i] if grids else None)
+                    for i, sp in enumerate(script.phases)
+                },
+            }
+            if polish:
+                t1 = time.perf_counter()
+                starts, start_mode = self._polish_starts(task, g, p, ends, result)
+                full = lambda: self._load_task_script(task)[0]  # noqa: E731 (its via poses: only for a cold start)
+                polished = polish_cycle(self.model, script, task.mode, starts, search=search, full_script=full)
+                record.update(
+                    polished=True,
+                    generated=False,
+                    polish_time_s=time.perf_counter() - t1,
+                    generated_success=result.success,
+                    generated_duration_s=result.duration,
+                    asked_mode=task.mode,
+                    start_mode=start_mode,
+                    solved=polished._polish,
+                )
+                result = polished
+            result.script = "script.toml"
+            if self._provenance is None:
+                self._provenance = provenance(self.model, None, task.mode)
+            result.provenance = {**self._provenance, "mode": result.mode}
+            result.provenance["library"] = record
+            result.warnings = list(script.warnings)
+            result._library_task = task
+            return result
 
     def _starts(self, g: GroupFit, p: np.ndarray, ends: list, generated: CycleResult, finest: bool = False):
         """Per phase, the polish's start (:func:`~excavator_pin.librarypolish.polish_starts`)."""
