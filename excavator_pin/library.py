@@ -281,7 +281,9 @@ class MotionLibrary:
         Returns:
             A :class:`~excavator_pin.cycle.CycleResult`. Generated: each phase's ``success`` says whether
             every constraint holds on the dense re-check grid, its message names a violated limit;
-            ``provenance["library"]`` records the task, the query time and whether it was polished.
+            ``provenance["library"]`` records the task, the query time and whether it was polished (a polish
+            without ``retime`` or ``dense`` does not re-check the generated motion it starts from: its
+            ``generated_success`` is None).
             The task's script text is :meth:`task_script`; :meth:`save` writes both. The query runs with
             the base script's ``[options] blas_threads`` BLAS threads (1 by default), restored afterwards.
 
@@ -314,7 +316,16 @@ class MotionLibrary:
             grids = None
             if dense:
                 grids = [s.samples for s in self._starts(g, p, ends, CycleResult(task.mode, [], ""), finest=True)]
-            result = self._recheck(task, script, generated, retime, grids)
+            if polish and not (retime or dense):
+                # the polish starts from the generated phases and verifies its own result: the generated
+                # motion's re-check (about 6 ms, 5 % of a polish) would tell nothing that is returned
+                phases = [
+                    SimpleNamespace(phase=s.name, control_points=C, tf=tf)
+                    for s, (C, tf) in zip(script.phases, generated)
+                ]
+                result = SimpleNamespace(phases=phases, success=None, duration=sum(tf for _, tf in generated))
+            else:
+                result = self._recheck(task, script, generated, retime, grids)
             gen_time = time.perf_counter() - t0
             record = {
                 "libdir": self._libdir,

@@ -70,6 +70,7 @@ __all__ = [
     "HESSIAN_NEIGHBOURS",
     "HESSIAN_SKIP",
     "POLISH_MAXITER",
+    "POLISH_SCALE",
     "PhaseStart",
     "blend_hessians",
     "polish_cycle",
@@ -122,6 +123,16 @@ HESSIAN_NEIGHBOURS = 1
 #: 20 on the benchmark's 30 tasks per mode, 12 / 12 and 31.5 / 17.5 on two other sets); the lift and the
 #: return take fewer with it (return 10 against 15)
 HESSIAN_SKIP = ("dig",)
+
+#: a direct polish without a neighbour's matrix (the phases of :data:`HESSIAN_SKIP`, libraries built without
+#: matrices) starts SLSQP from this multiple of the identity, not the identity itself: the first QP step
+#: against the objective's unit gradient in tf then moves tf by about 1/POLISH_SCALE s (0.01 s, 0.5 % of a
+#: 2 s dig) instead of a whole second, the size of the generated start's error, and the first iterates
+#: stay near the optimum the start is near. 30 held-out digs of ``bench_library``'s library, dig polish
+#: alone (CPU sums, SLSQP iterations): the identity 4.5 s / 545, 10 I 1.9 s / 337, 30 I 1.6 s / 325,
+#: 100 I 1.7 s / 365 (median 5.5 against 15.5 iterations), 300 I 2.2 s / 432, 1000 I 1.7 s / 378; the
+#: same durations (within 2e-5 of themselves but for the digs that reach another local minimum either way)
+POLISH_SCALE = 100.0
 
 
 def blend_hessians(packed: list) -> np.ndarray | None:
@@ -252,8 +263,10 @@ def _polish_phase(mode: str, client, bc, spec, opts, guess, labels, start: Phase
     # 140 iterations from a start 1.5 % long) is cut short and the phase planned cold instead
     o = replace(o, maxiter=max(1, round(POLISH_MAXITER * opts.maxiter)))
     h = (start.hessians or {}).get("min-time-direct")
+    where += _FROM if h is not None else f", SLSQP started from {POLISH_SCALE:g} I"
+    if h is None:
+        h = pack(POLISH_SCALE * np.eye(x0.size + 1))
     r = solve_min_time_direct(client, bc, start.tf, options=o, x0=x0, hessian=h, rtol=POLISH_RTOL, **labels)
-    where += _FROM if h is not None else ""
     o = replace(o, maxiter=opts.maxiter)
     if mode == "min-time-direct":
         return r, f"min-time-direct {where}"

@@ -42,7 +42,10 @@ def test_polish_returns_only_verified_results(motion_library):
     gen = motion_library.query(**task)
     pol = motion_library.query(**task, polish=True)
     rec = pol.provenance["library"]
-    assert rec["polished"] and not rec["generated"] and rec["generated_success"] == gen.success
+    assert rec["polished"] and not rec["generated"] and rec["generated_success"] is None  # not re-checked
+    assert rec["generated_duration_s"] == gen.duration
+    dense = motion_library.query(**task, polish=True, dense=True).provenance["library"]  # re-checked, as asked
+    assert dense["generated_success"] is motion_library.query(**task, dense=True).success
     assert [s["phase"] for s in rec["solved"]] == [p.phase for p in pol.phases]
     assert all(s["solved"].startswith("min-time-direct from the library's motion") for s in rec["solved"])
     script, _, _ = motion_library._load_task_script(motion_library._task(task, None))
@@ -316,5 +319,7 @@ def test_query_and_polish_run_with_the_planners_blas_threads(motion_library, mon
     monkeypatch.setattr(motion_library, "_load_task_script", lambda t: loads.append(t) or real_load(t))
     motion_library.query(dig_x=7.3, truck_swing=1.45, polish=True)
     assert loads == []  # a polish that needs no cold start never reads the full script
+    assert len(seen) == 1  # a polish does not re-check the generated motion it starts from
+    motion_library.query(dig_x=7.3, truck_swing=1.45)
     assert len(seen) == 5 and set(seen) == {motion_library.script.options.blas_threads} == {1}
     assert blas() == before
