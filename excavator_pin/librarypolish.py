@@ -33,8 +33,11 @@ the matrices were stored keeps each training plan's final matrix per phase (``he
 :mod:`~excavator_pin.libraryindex`); a polish starts SLSQP from the nearest plans' matrix
 (:data:`HESSIAN_NEIGHBOURS`: 1 = the nearest, k = the mean of the k nearest, a positive definite matrix;
 not for the phases in :data:`HESSIAN_SKIP`, the dig).
+A direct polish raises the matrix's eigenvalues to at least :data:`POLISH_SCALE` (100), and starts from
+100 I where it has no matrix (the dig; libraries without matrices): near an optimum, SLSQP's first steps
+with the identity move tf by up to a second, and the dig then spent 15-80 iterations coming back.
 The matrix changes the path only: the converged point satisfies the same optimality test, and the dense
-re-check and the cold fallback are as before. Libraries without matrices polish from the identity.
+re-check and the cold fallback are as before.
 
 A phase whose polish fails (not converged within :data:`POLISH_MAXITER` of a cold solve's iteration
 budget, or the dense re-check fails) is planned cold, exactly as
@@ -73,6 +76,7 @@ __all__ = [
     "POLISH_SCALE",
     "PhaseStart",
     "blend_hessians",
+    "floored",
     "polish_cycle",
     "polish_starts",
 ]
@@ -124,14 +128,18 @@ HESSIAN_NEIGHBOURS = 1
 #: return take fewer with it (return 10 against 15)
 HESSIAN_SKIP = ("dig",)
 
-#: a direct polish without a neighbour's matrix (the phases of :data:`HESSIAN_SKIP`, libraries built without
-#: matrices) starts SLSQP from this multiple of the identity, not the identity itself: the first QP step
+#: the smallest eigenvalue of the matrix a direct polish starts SLSQP from: the nearest plans' matrix with
+#: its eigenvalues below this raised to it, and without one (the phases of :data:`HESSIAN_SKIP`, libraries
+#: built without matrices) this multiple of the identity instead of the identity. SLSQP's first QP step
 #: against the objective's unit gradient in tf then moves tf by about 1/POLISH_SCALE s (0.01 s, 0.5 % of a
-#: 2 s dig) instead of a whole second, the size of the generated start's error, and the first iterates
-#: stay near the optimum the start is near. 30 held-out digs of ``bench_library``'s library, dig polish
-#: alone (CPU sums, SLSQP iterations): the identity 4.5 s / 545, 10 I 1.9 s / 337, 30 I 1.6 s / 325,
-#: 100 I 1.7 s / 365 (median 5.5 against 15.5 iterations), 300 I 2.2 s / 432, 1000 I 1.7 s / 378; the
-#: same durations (within 2e-5 of themselves but for the digs that reach another local minimum either way)
+#: 2 s dig) instead of a whole second, the size of the generated start's error, along directions the matrix
+#: knows no curvature of, and the first iterates stay near the optimum the start is near. Measured on
+#: ``bench_library``'s library, 30 held-out tasks, each phase polished alone (CPU sums, SLSQP iterations):
+#: the dig from the identity 4.5 s / 545, 10 I 1.9 s / 337, 30 I 1.6 s / 325, 100 I 1.7 s / 365 (median
+#: 5.5 against 15.5 iterations), 300 I 2.2 s / 432, 1000 I 1.7 s / 378; the lift from the nearest plan's
+#: matrix 0.87 s, floored at 100 0.67 s (another 30 tasks: 0.97 and 0.72 s), the return 0.50 / 0.58 s and
+#: 0.53 / 0.44 s, the dump unchanged (2 iterations); the same durations but for the 1e-4 relative stop
+#: (the largest difference 0.04 %) and the digs that reach another local minimum either way
 POLISH_SCALE = 100.0
 
 
@@ -203,6 +211,15 @@ def polish_starts(
     return out
 
 
+def floored(packed: np.ndarray | None, n: int, floor: float) -> np.ndarray:
+    """A packed (n, n) BFGS matrix (:func:`~excavator_pin.sqp.pack`) with its eigenvalues below ``floor`` raised
+    to it (positive definite, packed again); ``floor`` times the identity for None."""
+    if packed is None:
+        return pack(floor * np.eye(n))
+    w, V = np.linalg.eigh(unpack(np.asarray(packed, float), n))
+    return pack((V * np.maximum(w, floor)) @ V.T)
+
+
 class _NotSolved:
     success = False
     message = "time-scaled start, not optimised"
@@ -244,7 +261,7 @@ def _cold(mode: str, client, bc, spec, opts, guess, labels):
     return solve_min_time(client, bc, spec.tf, options=opts, guess=guess, **labels)
 
 
-_FROM = ", SLSQP started from the nearest plans' BFGS matrix"
+_FROM = f", SLSQP started from the nearest plans' BFGS matrix (its eigenvalues at least {POLISH_SCALE:g})"
 
 
 def _polish_phase(mode: str, client, bc, spec, opts, guess, labels, start: PhaseStart, search: bool):
@@ -264,8 +281,7 @@ def _polish_phase(mode: str, client, bc, spec, opts, guess, labels, start: Phase
     o = replace(o, maxiter=max(1, round(POLISH_MAXITER * opts.maxiter)))
     h = (start.hessians or {}).get("min-time-direct")
     where += _FROM if h is not None else f", SLSQP started from {POLISH_SCALE:g} I"
-    if h is None:
-        h = pack(POLISH_SCALE * np.eye(x0.size + 1))
+    h = floored(h, x0.size + 1, POLISH_SCALE)
     r = solve_min_time_direct(client, bc, start.tf, options=o, x0=x0, hessian=h, rtol=POLISH_RTOL, **labels)
     o = replace(o, maxiter=opts.maxiter)
     if mode == "min-time-direct":

@@ -71,16 +71,9 @@ class SplineBasis:
         if n < 7 or n < k + 1:
             raise ExcavatorPinError(f"need at least max(7, degree + 1) = {max(7, k + 1)} control points, got {n}")
         self.n, self.k = n, k
-        inner = np.linspace(0.0, 1.0, n - k + 1)[1:-1]
-        self.knots = np.concatenate([np.zeros(k + 1), inner, np.ones(k + 1)])
-        self.s = np.asarray(s, dtype=float)
-        spl = BSpline(self.knots, np.eye(n), k, extrapolate=False)
-        self.B0 = np.nan_to_num(spl(self.s))
-        self.B1 = np.nan_to_num(spl.derivative(1)(self.s))
-        self.B2 = np.nan_to_num(spl.derivative(2)(self.s))
-        # end values of the basis and its derivatives (for the boundary conditions)
-        ends = np.array([0.0, 1.0])
-        self._E0, self._E1, self._E2 = (np.nan_to_num(f(ends)) for f in (spl, spl.derivative(1), spl.derivative(2)))
+        s = np.ascontiguousarray(s, dtype=float)
+        # the same basis on the same grid is built by every problem on it (a polish: 8 per cycle, about 6 ms)
+        self.knots, self.s, self.B0, self.B1, self.B2, self._E0, self._E1, self._E2 = _sampled(n, k, s.tobytes())
         self.fixed = np.array([0, 1, 2, n - 3, n - 2, n - 1])
         self.free = np.arange(3, n - 3)
 
@@ -108,6 +101,21 @@ class SplineBasis:
         """Least-squares free control points so that the sampled positions match q (M, na)."""
         rhs = q - self.B0[:, self.fixed] @ fixed
         return np.linalg.lstsq(self.B0[:, self.free], rhs, rcond=None)[0]
+
+
+@lru_cache(maxsize=128)
+def _sampled(n: int, k: int, s_bytes: bytes) -> tuple[np.ndarray, ...]:
+    """Knots, samples, the basis and its two derivatives at the samples, and at the ends (read-only arrays)."""
+    inner = np.linspace(0.0, 1.0, n - k + 1)[1:-1]
+    knots = np.concatenate([np.zeros(k + 1), inner, np.ones(k + 1)])
+    s = np.frombuffer(s_bytes, dtype=float).copy()
+    spl = BSpline(knots, np.eye(n), k, extrapolate=False)
+    d1, d2 = spl.derivative(1), spl.derivative(2)
+    ends = np.array([0.0, 1.0])  # end values of the basis and its derivatives (for the boundary conditions)
+    out = (knots, s, *(np.nan_to_num(f(x)) for x in (s, ends) for f in (spl, d1, d2)))
+    for a in out:
+        a.setflags(write=False)
+    return out
 
 
 def rate_hull(knots: np.ndarray, k: int, sub: int) -> np.ndarray:

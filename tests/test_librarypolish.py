@@ -195,6 +195,49 @@ def test_polish_starts_from_the_nearest_plans_matrix(motion_library, monkeypatch
         assert c.success, c.message  # verified again from its spline alone
 
 
+def test_floored_raises_only_the_small_eigenvalues():
+    """The polish's start matrix: eigenvalues below the floor raised to it, the others and their eigenvectors
+    kept; the floor times the identity without a matrix."""
+    from excavator_pin.librarypolish import floored
+    from excavator_pin.sqp import pack, unpack
+
+    rng = np.random.default_rng(3)
+    Q, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    w = np.array([1e-3, 0.5, 20.0, 150.0, 2e3, 1e4])
+    B = (Q * w) @ Q.T
+    F = unpack(floored(pack(B), 6, 100.0), 6)
+    np.testing.assert_allclose(np.linalg.eigvalsh(F), np.sort(np.maximum(w, 100.0)), rtol=1e-9)
+    np.testing.assert_allclose(F @ Q[:, 5], 1e4 * Q[:, 5], rtol=1e-9)  # a large eigenvalue's direction kept
+    np.testing.assert_allclose(unpack(floored(None, 4, 100.0), 4), 100.0 * np.eye(4))
+
+
+def test_direct_polish_starts_slsqp_from_a_floored_matrix(motion_library, monkeypatch):
+    """Each phase of a direct polish starts SLSQP from a matrix whose eigenvalues are at least POLISH_SCALE:
+    the dig (no neighbour's matrix, HESSIAN_SKIP) from POLISH_SCALE I, the others from the nearest plan's
+    matrix floored; the result is the planner's, verified as ever."""
+    import excavator_pin.librarypolish as lp
+    from excavator_pin.sqp import unpack
+
+    seen = []
+    real = lp.solve_min_time_direct
+
+    def spy(client, bc, tf, *, hessian=None, x0=None, **kw):
+        n = x0.size + 1
+        seen.append((kw["phase"], np.linalg.eigvalsh(unpack(hessian, n)), n))
+        return real(client, bc, tf, hessian=hessian, x0=x0, **kw)
+
+    monkeypatch.setattr(lp, "solve_min_time_direct", spy)
+    pol = motion_library.query(dig_x=7.3, truck_swing=1.45, polish=True)
+    assert pol.success and [p for p, _, _ in seen] == [p.phase for p in pol.phases]
+    for phase, w, _ in seen:
+        assert np.min(w) >= lp.POLISH_SCALE * (1 - 1e-9)
+        if phase in lp.HESSIAN_SKIP:
+            np.testing.assert_allclose(w, lp.POLISH_SCALE, rtol=1e-9)
+    assert any(np.max(w) > 1.01 * lp.POLISH_SCALE for _, w, _ in seen)  # a neighbour's matrix, not only 100 I
+    solved = [s["solved"] for s in pol.provenance["library"]["solved"]]
+    assert all(("100 I" in s) == (p.phase in lp.HESSIAN_SKIP) for s, p in zip(solved, pol.phases))
+
+
 def test_library_without_matrices_still_loads_and_polishes(library_built, tmp_path):
     """A library built before the matrices were stored (no hessians.npz, no "hessians" in its index) loads,
     fits and polishes from the identity, exactly as a polish told to use no matrix."""

@@ -84,3 +84,23 @@ def test_rate_hull_refuses_zero_pieces():
 
     with pytest.raises(ExcavatorPinError, match="sub"):
         rate_hull(SplineBasis(10, 5, np.linspace(0, 1, 3)).knots, 5, 0)
+
+
+def test_bases_on_one_grid_share_their_read_only_arrays():
+    """Every problem on a grid builds its basis (a polish: 8 per cycle): one grid's arrays are computed once,
+    shared and read-only, and equal SciPy's B-spline of the unit control points and its derivatives there;
+    another grid gets its own."""
+    from scipy.interpolate import BSpline
+
+    s = np.sort(np.concatenate([np.linspace(0.0, 1.0, 31), [0.123, 0.777]]))
+    a, b = SplineBasis(12, 5, s), SplineBasis(12, 5, s.copy())
+    assert a.B0 is b.B0 and a.B1 is b.B1 and a.B2 is b.B2 and a.knots is b.knots
+    for arr in (a.B0, a.B1, a.B2, a.s, a.knots):
+        with pytest.raises(ValueError):
+            arr[0] = 1.0
+    other = SplineBasis(12, 5, np.linspace(0.0, 1.0, 61))
+    assert other.B0.shape == (61, 12) and other.B0 is not a.B0
+    spl = BSpline(a.knots, np.eye(12), 5)
+    for B, d in ((a.B0, 0), (a.B1, 1), (a.B2, 2)):
+        np.testing.assert_allclose(B, np.nan_to_num(spl.derivative(d)(s) if d else spl(s)), atol=1e-12)
+    np.testing.assert_allclose(a.B0.sum(axis=1), 1.0, atol=1e-12)  # a partition of unity
