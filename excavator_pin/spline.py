@@ -75,19 +75,17 @@ class SplineBasis:
         # the same basis on the same grid is built by every problem on it (a polish: 8 per cycle, about 6 ms)
         self.knots, self.s, self.B0, self.B1, self.B2, self._E0, self._E1, self._E2 = _sampled(n, k, s.tobytes())
         self.fixed = np.array([0, 1, 2, n - 3, n - 2, n - 1])
+        # per end, the inverse of the basis and its two derivatives there in the end's three control points
+        self._end_inverse = _end_inverses(n, k)
         self.free = np.arange(3, n - 3)
 
     def fixed_points(self, bc: BoundaryConditions, tf: float) -> np.ndarray:
         """The six fixed control points (6, na) from the boundary conditions at duration tf."""
         q0, q1, v0, v1, a0, a1 = bc.arrays()
-        E0, E1, E2 = self._E0, self._E1, self._E2
         out = np.empty((6, len(q0)))
-        # start: rows use control points 0, 1, 2; end: n-3, n-2, n-1
+        # start: rows use control points 0, 1, 2; end: n-3, n-2, n-1 (each the inverse of its 3 x 3 end matrix)
         for side, (q, v, a) in enumerate(((q0, v0, a0), (q1, v1, a1))):
-            cols = self.fixed[3 * side : 3 * side + 3]
-            M = np.stack([E0[side, cols], E1[side, cols], E2[side, cols]])
-            rhs = np.stack([q, v * tf, a * tf * tf])
-            out[3 * side : 3 * side + 3] = np.linalg.solve(M, rhs)
+            out[3 * side : 3 * side + 3] = self._end_inverse[side] @ np.stack([q, v * tf, a * tf * tf])
         return out
 
     def full(self, free: np.ndarray, fixed: np.ndarray) -> np.ndarray:
@@ -101,6 +99,19 @@ class SplineBasis:
         """Least-squares free control points so that the sampled positions match q (M, na)."""
         rhs = q - self.B0[:, self.fixed] @ fixed
         return np.linalg.lstsq(self.B0[:, self.free], rhs, rcond=None)[0]
+
+
+@lru_cache(maxsize=32)
+def _end_inverses(n: int, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per end (start, end), the (3, 3) inverse mapping (q, dq/ds, d2q/ds2) there to its three control points."""
+    *_, E0, E1, E2 = _sampled(n, k, np.zeros(0).tobytes())
+    out = []
+    for side, cols in enumerate(((0, 1, 2), (n - 3, n - 2, n - 1))):
+        cols = list(cols)
+        inv = np.linalg.inv(np.stack([E0[side, cols], E1[side, cols], E2[side, cols]]))
+        inv.setflags(write=False)
+        out.append(inv)
+    return tuple(out)
 
 
 @lru_cache(maxsize=128)
