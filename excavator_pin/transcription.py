@@ -168,7 +168,9 @@ class _Problem:
         """Compute derivatives for these rows only (sorted indices into the flattened ratios; None = all)."""
         self.rows = None if rows is None else np.asarray(rows, dtype=np.intp)
         self._rowidx = None
-        self._cache.pop(True, None)
+        hit = self._cache.pop(True, None)
+        if hit is not None:  # its derivatives were of the old rows; its values hold (the re-check reads them)
+            self._cache[False] = hit
 
     def controls(self, x: np.ndarray, tf: float) -> np.ndarray:
         if self._fixed is None or self._fixed[0] != tf:

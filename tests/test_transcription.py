@@ -158,3 +158,24 @@ def test_the_chain_rule_runs_when_asked_and_gives_the_eager_numbers(return_setup
     assert len(calls) == 1
     with pytest.raises(KeyError):
         e["no such entry"]
+
+
+def test_a_new_row_selection_keeps_the_last_evaluations_values(return_setup):
+    """select() drops the derivatives of the old rows but keeps the values: the re-check's value-only evaluation at
+    the solver's last point costs no client evaluation and returns the same ratios; derivatives there are
+    computed again, for the new rows."""
+    client, bc = return_setup
+    opts = PlannerOptions(samples=21)
+    prob = _Problem(client, bc, opts, opts.samples)
+    x = _initial_x(prob, 3.0, None)
+    prob.select(np.arange(5))
+    e = prob.evaluate(x, 3.0, True)
+    assert e["dratio"].shape[0] == 5
+    n, nd = prob.n_evals, prob.n_derivative_evals
+    prob.select(None)
+    v = prob.evaluate(x, 3.0, False)
+    assert prob.n_evals == n and np.array_equal(v["ratio"], e["ratio"])
+    d = prob.evaluate(x, 3.0, True)
+    assert prob.n_evals == n + 1 and prob.n_derivative_evals == nd + 1
+    assert d["dratio"].shape[0] == d["ratio"].size and np.array_equal(d["ratio"], e["ratio"])
+    assert prob.evaluate(x, 3.1, False)["ratio"].size == e["ratio"].size and prob.n_evals == n + 2
