@@ -117,6 +117,10 @@ POLISH_MAXITER = 0.25
 #: (a looser stop sends more phases back for samples); the largest duration gap to the cold plan 0.162 % in
 #: all four; the dense re-check decides success as ever
 POLISH_RTOL = 1e-4
+#: and the first step from the start counts as a change too (``rtol_from_start``): the dump's polish, whose
+#: generated start is at its optimum, ends after one iteration instead of two (30 held-out tasks: 60 -> 30
+#: dump iterations, the other phases' sums 351 / 194 / 209 -> 349 / 194 / 206, polish CPU median 0.093 ->
+#: 0.080 s; the same durations)
 
 #: how many of the nearest training plans' BFGS matrices a polish starts from (their mean; 1 = the nearest's)
 HESSIAN_NEIGHBOURS = 1
@@ -282,7 +286,9 @@ def _polish_phase(mode: str, client, bc, spec, opts, guess, labels, start: Phase
     h = (start.hessians or {}).get("min-time-direct")
     where += _FROM if h is not None else f", SLSQP started from {POLISH_SCALE:g} I"
     h = floored(h, x0.size + 1, POLISH_SCALE)
-    r = solve_min_time_direct(client, bc, start.tf, options=o, x0=x0, hessian=h, rtol=POLISH_RTOL, **labels)
+    r = solve_min_time_direct(
+        client, bc, start.tf, options=o, x0=x0, hessian=h, rtol=POLISH_RTOL, rtol_from_start=True, **labels
+    )
     o = replace(o, maxiter=opts.maxiter)
     if mode == "min-time-direct":
         return r, f"min-time-direct {where}"

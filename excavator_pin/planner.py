@@ -369,9 +369,11 @@ def _slsqp_direct(
     phase: str = "motion",
     hessian=None,
     rtol: float | None = None,
+    from_start: bool = False,
 ):
     """One (screened) SLSQP run of the direct minimum-time problem (z = free control points and tf);
-    ``rtol``: its relative stop (None = :data:`~excavator_pin.screening.DIRECT_RTOL`)."""
+    ``rtol``: its relative stop (None = :data:`~excavator_pin.screening.DIRECT_RTOL`); ``from_start``: see
+    :func:`~excavator_pin.screening.run_slsqp`."""
     eps = opts.time_weight
 
     def grad(e):
@@ -391,6 +393,7 @@ def _slsqp_direct(
         phase=phase,
         hessian=hessian,
         rtol=DIRECT_RTOL if rtol is None else rtol,
+        from_start=from_start,
     )
 
 
@@ -408,6 +411,7 @@ def solve_min_time_direct(
     end_label: str | None = None,
     hessian: np.ndarray | None = None,
     rtol: float | None = None,
+    rtol_from_start: bool = False,
 ) -> PhaseResult:
     """Minimum time with tf as a decision variable (beyond the paper).
 
@@ -428,6 +432,8 @@ def solve_min_time_direct(
     the identity (unchanged). ``rtol``: the SLSQP runs' relative stop (a run also ends at an iterate that
     holds every row once the objective changed by at most ``rtol`` of itself; None =
     :data:`~excavator_pin.screening.DIRECT_RTOL`); the dense re-check decides success either way.
+    ``rtol_from_start``: the step from a run's start counts as a change of the objective too, so a run from
+    a start at its optimum can end after one iteration (a warm start's polish; False = at least two).
     """
     if rtol is not None and not (0.0 <= rtol < 1.0):
         raise ExcavatorPinError(f"rtol = {rtol!r}: expected a relative tolerance in [0, 1)")
@@ -446,7 +452,7 @@ def solve_min_time_direct(
     out, res = _solve_refining(
         prob,
         np.concatenate([x, [tf_guess]]),
-        lambda p, z, h=None: _slsqp_direct(p, z, tf_guess, opts, phase, h, rtol),
+        lambda p, z, h=None: _slsqp_direct(p, z, tf_guess, opts, phase, h, rtol, rtol_from_start),
         lambda p, res, it: _finish(p, res.x[:-1], res.x[-1], res, "min-time-direct", phase, t0, it),
         f"{phase} min-time-direct",
         add_first=False,

@@ -103,6 +103,7 @@ def run_slsqp(
     stall: int = 0,
     hessian: np.ndarray | None = None,
     rtol: float = 0.0,
+    from_start: bool = False,
 ):
     """SLSQP on the rows of ``prob`` that are near their limits, repeated while a row left out became active.
 
@@ -120,6 +121,10 @@ def run_slsqp(
         hessian: SLSQP's BFGS matrix to start each run from (a previous result's ``hessian``,
             :func:`excavator_pin.sqp.slsqp`); None = the identity. The run on every row after a
             failed screened solve starts from the identity.
+        rtol: the relative stop (0 = SLSQP's own test only; see the module docstring).
+        from_start: with ``rtol``, the step from a run's start counts as the first change of the objective
+            (a run from a start at its optimum can end after one iteration); False: the first accepted
+            iterate only sets the reference (at least two iterations).
 
     Returns:
         SciPy's result of the last run, with ``nit`` summed over the repeats,
@@ -184,6 +189,8 @@ def run_slsqp(
         prob.select(None if keep.all() else np.flatnonzero(keep))
         state["last"], state["restart"] = np.asarray(z, float), None
         state["converged"], state["small"], state["f"] = False, 0, None
+        if rtol > 0 and from_start:  # the first step counts as a change (SLSQP's own first call: cached)
+            state["f"] = float(fun(value(z)))
         res = slsqp(
             lambda z: fun(value(z)),
             lambda z: grad(deriv(z)),

@@ -23,7 +23,7 @@ def lift_setup(model):
     return client, BoundaryConditions(q0, q1)
 
 
-def _run(prob, x0, tf, rtol, ftol=1e-10):
+def _run(prob, x0, tf, rtol, ftol=1e-10, from_start=False):
     return run_slsqp(
         prob,
         x0,
@@ -36,6 +36,7 @@ def _run(prob, x0, tf, rtol, ftol=1e-10):
         ftol=ftol,
         phase="lift",
         rtol=rtol,
+        from_start=from_start,
     )
 
 
@@ -68,3 +69,25 @@ def test_without_rtol_the_run_is_slsqps(lift_setup):
     a, b = _run(prob, x0, 5.5, 0.0, 1e-7), _run(prob, x0, 5.5, 0.0, 1e-7)
     assert a.message == "Optimization terminated successfully"
     assert np.array_equal(a.x, b.x) and a.nit == b.nit
+
+
+def test_from_start_a_run_at_its_optimum_ends_after_one_iteration(lift_setup):
+    """from_start: the step from the run's start counts as a change of the objective, so a run started next to its
+    (converged) optimum ends after one iteration, at a point that holds every row with the same objective to
+    rtol; without it at least two; from a cold start it changes nothing when the first step moves J a lot."""
+    client, bc = lift_setup
+    opts = PlannerOptions()
+    tf = 5.5
+    prob = _Problem(client, bc, opts, opts.samples)
+    x0 = _initial_x(prob, tf, None)
+    opt = _run(prob, x0, tf, 0.0)
+    assert opt.success
+    near = opt.x + 1e-4 * np.random.default_rng(5).standard_normal(opt.x.size)  # m / rad: just off the optimum
+    again = _run(prob, near, tf, 1e-4, from_start=True)
+    twice = _run(prob, near, tf, 1e-4)
+    assert again.success and again.nit == 1 and twice.success and twice.nit >= 2
+    e = prob.evaluate(again.x, tf, False)
+    assert np.max(e["ratio"]) <= 1.0 - opts.margin + screening.REL_VIOLATION
+    assert abs(e["J"] - prob.evaluate(opt.x, tf, False)["J"]) <= 1e-4 * e["J"]
+    cold, cold_from = _run(prob, x0, tf, 1e-4), _run(prob, x0, tf, 1e-4, from_start=True)
+    assert cold_from.nit >= cold.nit - 1 and cold_from.nit > 3
