@@ -28,7 +28,9 @@
      ``polished / cold - 1``; and the generated duration's gap to the cold plan. The polish starts SLSQP
      from the nearest training plans' final BFGS matrix (``--hessian-neighbours``, default
      :data:`~excavator_pin.librarypolish.HESSIAN_NEIGHBOURS`; 0 = the identity); the same polish from the
-     identity is measured beside it (CPU, iterations; ``--no-identity`` skips it).
+     identity is measured beside it (CPU, iterations; ``--no-identity`` skips it). The three run in
+     ``--repeat`` rounds (default 3), interleaved, and each one's best round counts (the same result each
+     round): this VM's speed drifts by up to 1.7x over seconds, which set single timings apart by 5 %.
 
 Writes ``benchmarks/results/bench_library.json`` (with the machine record and the load average before
 and after) and prints a Markdown table. The library is kept in ``--libdir`` (default a temporary folder).
@@ -40,6 +42,7 @@ Run: ``python benchmarks/bench_library.py [--queries 30] [--modes min-time-direc
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import statistics
@@ -242,6 +245,15 @@ def _query_only(lib: MotionLibrary, queries: list[dict], args) -> int:
     return 0
 
 
+def _without_matrices(fn):
+    """``fn()`` with the polish's start matrices not taken from the neighbours (``HESSIAN_NEIGHBOURS`` = 0)."""
+    k, librarypolish.HESSIAN_NEIGHBOURS = librarypolish.HESSIAN_NEIGHBOURS, 0
+    try:
+        return fn()
+    finally:
+        librarypolish.HESSIAN_NEIGHBOURS = k
+
+
 def _pct(xs, p):
     return float(np.percentile(xs, p)) if xs else None
 
@@ -259,6 +271,12 @@ def main() -> int:
         type=int,
         default=librarypolish.HESSIAN_NEIGHBOURS,
         help="a polish starts SLSQP from the mean BFGS matrix of this many nearest training plans (0: the identity)",
+    )
+    ap.add_argument(
+        "--repeat",
+        type=int,
+        default=3,
+        help="rounds of polish and cold plan per task (interleaved; each one's best round counts)",
     )
     ap.add_argument(
         "--no-identity", action="store_true", help="skip the polish from the identity matrix (the comparison)"
@@ -328,21 +346,29 @@ def main() -> int:
             for _ in range(100):
                 g.predict(p, ends)
             gen_only = (time.perf_counter() - t) / 100
-            t, c = time.perf_counter(), time.process_time()
-            pol = lib.query(**q, mode=mode, polish=True)
-            polish_s, polish_cpu = time.perf_counter() - t, time.process_time() - c
-            ident = None
-            if not args.no_identity:  # the same polish with SLSQP's matrix starting at the identity
-                k, librarypolish.HESSIAN_NEIGHBOURS = librarypolish.HESSIAN_NEIGHBOURS, 0
-                c = time.process_time()
-                try:
-                    ident = lib.query(**q, mode=mode, polish=True)
-                finally:
-                    librarypolish.HESSIAN_NEIGHBOURS = k
-                ident_cpu = time.process_time() - c
-            t, c = time.perf_counter(), time.process_time()
-            cold = plan_cycle(lib.model, script, mode)
-            cold_s, cold_cpu = time.perf_counter() - t, time.process_time() - c
+            # polish, the same polish without the neighbours' matrices, and the cold plan, in --repeat rounds
+            # (interleaved: a few seconds in which this VM runs slow touch all three alike); each one's best
+            # round counts, and every round must give the same result (the planner is deterministic)
+            walls, cpus = ({k: [] for k in ("polish", "ident", "cold")} for _ in range(2))
+            outs = {}
+            for _ in range(args.repeat):
+                polish = functools.partial(lib.query, **q, mode=mode, polish=True)
+                runs = {"polish": polish}
+                if not args.no_identity:
+                    runs["ident"] = functools.partial(_without_matrices, polish)
+                runs["cold"] = functools.partial(plan_cycle, lib.model, script, mode)
+                for name, run in runs.items():
+                    t, c = time.perf_counter(), time.process_time()
+                    out = run()
+                    walls[name].append(time.perf_counter() - t)
+                    cpus[name].append(time.process_time() - c)
+                    if name in outs and out.duration != outs[name].duration:
+                        raise RuntimeError(f"{name} of {q}: {out.duration} s, then {outs[name].duration} s")
+                    outs[name] = out
+            pol, ident, cold = outs["polish"], outs.get("ident"), outs["cold"]
+            polish_s, polish_cpu = min(walls["polish"]), min(cpus["polish"])
+            ident_cpu = min(cpus["ident"]) if ident is not None else None
+            cold_s, cold_cpu = min(walls["cold"]), min(cpus["cold"])
             worst = max(v for ph in gen.phases for v in ph.constraint_ratios.values())
             rows.append(
                 {
@@ -372,6 +398,8 @@ def main() -> int:
                     "polish_failure": pol.failure or None,
                     "cold_s": cold_s,
                     "cold_cpu_s": cold_cpu,
+                    "polish_cpu_rounds_s": cpus["polish"],
+                    "cold_cpu_rounds_s": cpus["cold"],
                     "cold_success": cold.success,
                     "cold_duration_s": cold.duration,
                     "cold_failure": cold.failure or None,
@@ -519,6 +547,7 @@ def main() -> int:
         "grid": GRID,
         "modes": args.modes,
         "hessian_neighbours": args.hessian_neighbours,
+        "repeat": args.repeat,
         "build": {**build, "fit_s": fit_s, "per_mode": per_mode_build},
         "fit": fit,
         "failed_plans": failed_plans,
