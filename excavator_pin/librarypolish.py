@@ -12,7 +12,10 @@ known; a row left out that ends active is re-solved with, and the dense re-check
 Per phase, by mode:
 
 * **min-time-direct**: :func:`~excavator_pin.planner.solve_min_time_direct` from the generated start;
-  the same solver, tolerances and dense re-check as a cold plan.
+  the same solver and dense re-check as a cold plan, with the polish's stop: the objective changed by at
+  most :data:`POLISH_RTOL` (1e-4) of itself since the last iterate or the start, at an iterate that
+  holds every row of the optimisation grid to :data:`POLISH_ROW_TOL` (1e-4) of ``1 - margin`` (a cold
+  plan: 1e-7 and 1e-6). Success is the dense re-check's, as in a cold plan.
 * **min-torque**: :func:`~excavator_pin.planner.solve_min_torque` at the script's duration, likewise.
 * **min-time**: the direct formulation as above; min-time's line search below it
   (:func:`~excavator_pin.search.solve_min_time`, which proves a duration ``tf_tol`` shorter infeasible
@@ -73,6 +76,7 @@ __all__ = [
     "HESSIAN_NEIGHBOURS",
     "HESSIAN_SKIP",
     "POLISH_MAXITER",
+    "POLISH_ROW_TOL",
     "POLISH_SCALE",
     "PhaseStart",
     "blend_hessians",
@@ -117,6 +121,19 @@ POLISH_MAXITER = 0.25
 #: (a looser stop sends more phases back for samples); the largest duration gap to the cold plan 0.162 % in
 #: all four; the dense re-check decides success as ever
 POLISH_RTOL = 1e-4
+#: how far above the optimisation grid's limit ``1 - margin`` a row of a polish's direct solves may end
+#: (``solve_min_time_direct(row_tol=...)``; a cold plan's: 1e-6): a hundredth of the default margin, a
+#: tenth of :data:`~excavator_pin.recheck.OPT_TOL` (the package's own "holds the grid's limit"); success is
+#: still the dense re-check's (every limit to ``1 + RATIO_TOL`` on the 5x grid). At 1e-6 the polishes that
+#: took 15-50 iterations spent most of them bringing rows from 1e-5 .. 1e-3 above the limit to 1e-6, tf
+#: moving by less than 1e-4 of itself. 30 held-out tasks (min-time-direct, iteration sums dig / lift /
+#: dump / return, polish CPU median, speed-up median, every polish a success): 1e-6: 351 / 194 / 30 / 206,
+#: 0.080 s, 4.9x; 1e-5: 256 / 132 / 30 / 83, 0.066 s, 6.5x; 1e-4: 226 / 85 / 30 / 51, 0.057 s, 6.9x
+#: (another 30 tasks: 6.5x); durations against the cold plan's: +0.003 .. +0.017 % where both reach the
+#: same minimum (at 1e-6: +0.000 .. +0.009 %), the largest difference 0.37 % either way (another minimum
+#: of the dig). The same tolerance for the stop and for screened-out rows: a screened-out row ending
+#: between the two tolerances would send the run back for it
+POLISH_ROW_TOL = 1e-4
 #: and the first step from the start counts as a change too (``rtol_from_start``): the dump's polish, whose
 #: generated start is at its optimum, ends after one iteration instead of two (30 held-out tasks: 60 -> 30
 #: dump iterations, the other phases' sums 351 / 194 / 209 -> 349 / 194 / 206, polish CPU median 0.093 ->
@@ -287,7 +304,16 @@ def _polish_phase(mode: str, client, bc, spec, opts, guess, labels, start: Phase
     where += _FROM if h is not None else f", SLSQP started from {POLISH_SCALE:g} I"
     h = floored(h, x0.size + 1, POLISH_SCALE)
     r = solve_min_time_direct(
-        client, bc, start.tf, options=o, x0=x0, hessian=h, rtol=POLISH_RTOL, rtol_from_start=True, **labels
+        client,
+        bc,
+        start.tf,
+        options=o,
+        x0=x0,
+        hessian=h,
+        rtol=POLISH_RTOL,
+        rtol_from_start=True,
+        row_tol=POLISH_ROW_TOL,
+        **labels,
     )
     o = replace(o, maxiter=opts.maxiter)
     if mode == "min-time-direct":

@@ -52,6 +52,7 @@ from .errors import ExcavatorPinError
 from .problem import PlanningClient
 from .recheck import (  # noqa: F401 (RATIO_TOL: re-exported)
     NOT_A_MINIMUM,
+    OPT_TOL,
     RATIO_TOL,
     PhaseResult,
     _finish,
@@ -370,10 +371,11 @@ def _slsqp_direct(
     hessian=None,
     rtol: float | None = None,
     from_start: bool = False,
+    row_tol: float | None = None,
 ):
     """One (screened) SLSQP run of the direct minimum-time problem (z = free control points and tf);
-    ``rtol``: its relative stop (None = :data:`~excavator_pin.screening.DIRECT_RTOL`); ``from_start``: see
-    :func:`~excavator_pin.screening.run_slsqp`."""
+    ``rtol``: its relative stop (None = :data:`~excavator_pin.screening.DIRECT_RTOL`); ``from_start``,
+    ``row_tol``: see :func:`~excavator_pin.screening.run_slsqp`."""
     eps = opts.time_weight
 
     def grad(e):
@@ -394,6 +396,7 @@ def _slsqp_direct(
         hessian=hessian,
         rtol=DIRECT_RTOL if rtol is None else rtol,
         from_start=from_start,
+        row_tol=row_tol,
     )
 
 
@@ -412,6 +415,7 @@ def solve_min_time_direct(
     hessian: np.ndarray | None = None,
     rtol: float | None = None,
     rtol_from_start: bool = False,
+    row_tol: float | None = None,
 ) -> PhaseResult:
     """Minimum time with tf as a decision variable (beyond the paper).
 
@@ -434,7 +438,11 @@ def solve_min_time_direct(
     :data:`~excavator_pin.screening.DIRECT_RTOL`); the dense re-check decides success either way.
     ``rtol_from_start``: the step from a run's start counts as a change of the objective too, so a run from
     a start at its optimum can end after one iteration (a warm start's polish; False = at least two).
+    ``row_tol``: how far above ``1 - margin`` a row of the optimisation grid may end (None = 1e-6; see
+    :func:`~excavator_pin.screening.run_slsqp`); the dense re-check's ``1 + RATIO_TOL`` decides success.
     """
+    if row_tol is not None and not (0.0 <= row_tol <= OPT_TOL):
+        raise ExcavatorPinError(f"row_tol = {row_tol!r}: expected a tolerance in [0, {OPT_TOL:g}] (OPT_TOL)")
     if rtol is not None and not (0.0 <= rtol < 1.0):
         raise ExcavatorPinError(f"rtol = {rtol!r}: expected a relative tolerance in [0, 1)")
     opts = options or PlannerOptions()
@@ -452,7 +460,7 @@ def solve_min_time_direct(
     out, res = _solve_refining(
         prob,
         np.concatenate([x, [tf_guess]]),
-        lambda p, z, h=None: _slsqp_direct(p, z, tf_guess, opts, phase, h, rtol, rtol_from_start),
+        lambda p, z, h=None: _slsqp_direct(p, z, tf_guess, opts, phase, h, rtol, rtol_from_start, row_tol),
         lambda p, res, it: _finish(p, res.x[:-1], res.x[-1], res, "min-time-direct", phase, t0, it),
         f"{phase} min-time-direct",
         add_first=False,

@@ -104,6 +104,7 @@ def run_slsqp(
     hessian: np.ndarray | None = None,
     rtol: float = 0.0,
     from_start: bool = False,
+    row_tol: float | None = None,
 ):
     """SLSQP on the rows of ``prob`` that are near their limits, repeated while a row left out became active.
 
@@ -125,6 +126,9 @@ def run_slsqp(
         from_start: with ``rtol``, the step from a run's start counts as the first change of the objective
             (a run from a start at its optimum can end after one iteration); False: the first accepted
             iterate only sets the reference (at least two iterations).
+        row_tol: how far above ``1 - margin`` a row may end: at the relative stop, for a screened-out row
+            (above it, the row is put back and the run repeated) and for the run to count as a success;
+            None = :data:`REL_VIOLATION` and :data:`SCREEN_TOL` (1e-6 both).
 
     Returns:
         SciPy's result of the last run, with ``nit`` summed over the repeats,
@@ -135,6 +139,8 @@ def run_slsqp(
     opts = prob.opts
     limit = 1.0 - opts.margin
     t0 = time.perf_counter()
+    screen_tol = SCREEN_TOL if row_tol is None else float(row_tol)
+    stop_tol = REL_VIOLATION if row_tol is None else float(row_tol)
 
     # SLSQP asks for values at each line-search trial point and for derivatives at the accepted one. Most
     # trials of a converging run are accepted, so they are evaluated with their derivatives (counted on the
@@ -167,7 +173,7 @@ def run_slsqp(
         r = prob.evaluate(*split(x), False)["ratio"]
         # stop a run as soon as an accepted iterate breaks a row it does not see: going on would optimise
         # a different problem; the next run, with that row, starts from the last iterate that held it
-        if prob.rows is not None and not state["final"] and np.any(~keep & ~(r <= limit + SCREEN_TOL)):
+        if prob.rows is not None and not state["final"] and np.any(~keep & ~(r <= limit + screen_tol)):
             state["restart"] = state["last"]
             raise StopIteration
         state["last"] = x
@@ -176,7 +182,7 @@ def run_slsqp(
             state["f"] = f
             small = f0 is not None and abs(f - f0) <= rtol * abs(f)
             state["small"] = state["small"] + 1 if small else 0
-            if state["small"] >= REL_COUNT and np.all(r <= limit + REL_VIOLATION):
+            if state["small"] >= REL_COUNT and np.all(r <= limit + stop_tol):
                 state["converged"] = True
                 raise StopIteration
         if stall > 0:
@@ -241,7 +247,7 @@ def run_slsqp(
                 break
             e_end = prob.evaluate(*split(res.x), False)
             ratio = e_end["ratio"]
-            missed = ~keep & ~(ratio <= limit + SCREEN_TOL)
+            missed = ~keep & ~(ratio <= limit + screen_tol)
             if not missed.any() or nit >= maxiter or rounds > SCREEN_ROUNDS:
                 break
             # from the third run on the band widens: with many control points each iterate moves many rows,
@@ -250,7 +256,7 @@ def run_slsqp(
             widen = SCREEN_WIDEN * max(0, rounds - 2)
             keep |= missed | near(e_end, screen - widen)
             z = state["restart"] if state["restart"] is not None else res.x
-        ok = res.success and worst_of(res) <= limit + SCREEN_TOL
+        ok = res.success and worst_of(res) <= limit + screen_tol
         if screened and not ok and stall == 0:
             # screening must not cost a solve: one more run on every row from the start, kept if better (but
             # the rows between samples off a sharp feature, which the end point must hold all the same)
@@ -261,7 +267,7 @@ def run_slsqp(
             full = run(np.asarray(z0, float), maxiter)
             nit += int(full.nit)
             rounds += 1
-            full_ok = full.success and worst_of(full) <= limit + SCREEN_TOL
+            full_ok = full.success and worst_of(full) <= limit + screen_tol
             if full_ok or (not res.success and worst_of(full) < worst_of(res)):
                 res = full
     except ExcavatorPinError as exc:

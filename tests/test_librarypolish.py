@@ -212,7 +212,8 @@ def test_floored_raises_only_the_small_eigenvalues():
 
 
 def test_direct_polish_starts_slsqp_from_a_floored_matrix(motion_library, monkeypatch):
-    """Each phase of a direct polish starts SLSQP from a matrix whose eigenvalues are at least POLISH_SCALE:
+    """Each phase of a direct polish starts SLSQP from a matrix whose eigenvalues are at least POLISH_SCALE
+    and stops at the polish's tolerances:
     the dig (no neighbour's matrix, HESSIAN_SKIP) from POLISH_SCALE I, the others from the nearest plan's
     matrix floored; the result is the planner's, verified as ever."""
     import excavator_pin.librarypolish as lp
@@ -224,6 +225,8 @@ def test_direct_polish_starts_slsqp_from_a_floored_matrix(motion_library, monkey
     def spy(client, bc, tf, *, hessian=None, x0=None, **kw):
         n = x0.size + 1
         seen.append((kw["phase"], np.linalg.eigvalsh(unpack(hessian, n)), n))
+        # the polish's stop (the cold plan's: rtol 1e-7, at least two iterations, rows to 1e-6)
+        assert kw["rtol"] == lp.POLISH_RTOL and kw["rtol_from_start"] and kw["row_tol"] == lp.POLISH_ROW_TOL
         return real(client, bc, tf, hessian=hessian, x0=x0, **kw)
 
     monkeypatch.setattr(lp, "solve_min_time_direct", spy)

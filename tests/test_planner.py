@@ -141,6 +141,23 @@ def test_direct_relative_stop_ends_earlier_near_the_same_minimum(return_setup):
         solve_min_time_direct(client, bc, 4.5, phase="return", rtol=1.5)
 
 
+def test_direct_polish_stop_from_the_optimum_is_short_and_verified(return_setup):
+    """The polish's stop (rtol 1e-4 counted from the start, rows to 1e-4 of 1 - margin) from a converged
+    trajectory: one or two iterations, the dense re-check passes, the same duration to 2e-4; a row_tol
+    beyond OPT_TOL (the package's own "holds the grid's limit") is refused."""
+    from excavator_pin.recheck import OPT_TOL, RATIO_TOL
+
+    client, bc = return_setup
+    ref = solve_min_time_direct(client, bc, 4.5, phase="return")
+    kw = {"phase": "return", "x0": ref._x, "rtol": 1e-4, "rtol_from_start": True, "row_tol": 1e-4}
+    again = solve_min_time_direct(client, bc, ref.tf, **kw)
+    assert ref.success and again.success, again.message
+    assert again.iterations <= 2 and again.tf == pytest.approx(ref.tf, rel=2e-4)
+    assert max(again.constraint_ratios.values()) <= 1.0 + RATIO_TOL
+    with pytest.raises(ep.ExcavatorPinError, match="row_tol"):
+        solve_min_time_direct(client, bc, 4.5, phase="return", row_tol=2 * OPT_TOL)
+
+
 def test_impossible_requests_fail_honestly(model, dig_setup, return_setup):
     client, bc = return_setup
     r = solve_min_torque(client, bc, 0.3, phase="return")

@@ -23,7 +23,7 @@ def lift_setup(model):
     return client, BoundaryConditions(q0, q1)
 
 
-def _run(prob, x0, tf, rtol, ftol=1e-10, from_start=False):
+def _run(prob, x0, tf, rtol, ftol=1e-10, from_start=False, row_tol=None):
     return run_slsqp(
         prob,
         x0,
@@ -37,6 +37,7 @@ def _run(prob, x0, tf, rtol, ftol=1e-10, from_start=False):
         phase="lift",
         rtol=rtol,
         from_start=from_start,
+        row_tol=row_tol,
     )
 
 
@@ -91,3 +92,21 @@ def test_from_start_a_run_at_its_optimum_ends_after_one_iteration(lift_setup):
     assert abs(e["J"] - prob.evaluate(opt.x, tf, False)["J"]) <= 1e-4 * e["J"]
     cold, cold_from = _run(prob, x0, tf, 1e-4), _run(prob, x0, tf, 1e-4, from_start=True)
     assert cold_from.nit >= cold.nit - 1 and cold_from.nit > 3
+
+
+def test_row_tol_lets_the_stop_accept_rows_that_close_to_the_limit_and_no_closer(lift_setup):
+    """row_tol: the relative stop accepts an iterate whose rows are within row_tol above 1 - margin (not
+    1e-6), so a run ends no later, at a point that holds every row to row_tol, with the objective of the
+    tighter run's to about rtol; screened-out rows are held to it as well."""
+    client, bc = lift_setup
+    opts = PlannerOptions()
+    tf = 5.5
+    prob = _Problem(client, bc, opts, opts.samples)
+    x0 = _initial_x(prob, tf, None)
+    tight, loose = _run(prob, x0, tf, 1e-4), _run(prob, x0, tf, 1e-4, row_tol=1e-3)
+    assert tight.success and loose.success and loose.nit <= tight.nit
+    limit = 1.0 - opts.margin
+    for res, tol in ((tight, screening.REL_VIOLATION), (loose, 1e-3)):
+        assert np.max(prob.evaluate(res.x, tf, False)["ratio"]) <= limit + tol
+    J, J_tight = prob.evaluate(loose.x, tf, False)["J"], prob.evaluate(tight.x, tf, False)["J"]
+    assert abs(J - J_tight) <= 2e-3 * J_tight
