@@ -27,8 +27,10 @@
      other jobs on the machine inflate less than wall times), success, durations and the gap
      ``polished / cold - 1``; and the generated duration's gap to the cold plan. The polish starts SLSQP
      from the nearest training plans' final BFGS matrix (``--hessian-neighbours``, default
-     :data:`~excavator_pin.librarypolish.HESSIAN_NEIGHBOURS`; 0 = the identity); the same polish from the
-     identity is measured beside it (CPU, iterations; ``--no-identity`` skips it). The three run in
+     :data:`~excavator_pin.librarypolish.HESSIAN_NEIGHBOURS`; 0 = none: ``POLISH_SCALE`` times the identity,
+     100 I), its eigenvalues raised to at least ``POLISH_SCALE``; the same polish without the neighbours'
+     matrices (100 I; the JSON's ``identity_*`` keys) is measured beside it (CPU, iterations;
+     ``--no-identity`` skips it). The three run in
      ``--repeat`` rounds (default 3), interleaved, and each one's best round counts (the same result each
      round): this VM's speed drifts by up to 1.7x over seconds, which set single timings apart by 5 %.
 
@@ -270,7 +272,7 @@ def main() -> int:
         "--hessian-neighbours",
         type=int,
         default=librarypolish.HESSIAN_NEIGHBOURS,
-        help="a polish starts SLSQP from the mean BFGS matrix of this many nearest training plans (0: the identity)",
+        help="a polish starts SLSQP from the mean BFGS matrix of this many nearest training plans (0: none, 100 I)",
     )
     ap.add_argument(
         "--repeat",
@@ -279,7 +281,9 @@ def main() -> int:
         help="rounds of polish and cold plan per task (interleaved; each one's best round counts)",
     )
     ap.add_argument(
-        "--no-identity", action="store_true", help="skip the polish from the identity matrix (the comparison)"
+        "--no-identity",
+        action="store_true",
+        help="skip the polish without the neighbours' matrices (100 I; the comparison)",
     )
     ap.add_argument(
         "--query-only",
@@ -411,7 +415,7 @@ def main() -> int:
                     "polish_mode": pol.mode,
                     "polish_solved": [s["solved"] for s in pol.provenance["library"].get("solved") or []],
                     "cold_durations_judged": [len(ph.evaluations) for ph in cold.phases],
-                    # the same polish from the identity matrix (None with --no-identity)
+                    # the same polish without the neighbours' matrices: 100 I (None with --no-identity)
                     "identity_polish_cpu_s": ident_cpu if ident is not None else None,
                     "identity_polish_success": ident.success if ident is not None else None,
                     "identity_polished_duration_s": ident.duration if ident is not None else None,
