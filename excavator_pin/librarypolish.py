@@ -16,7 +16,11 @@ Per phase, by mode:
   most :data:`POLISH_RTOL` (1e-4) of itself since the last iterate or the start, at an iterate that
   holds every row of the optimisation grid to :data:`POLISH_ROW_TOL` (1e-4) of ``1 - margin`` (a cold
   plan: 1e-7 and 1e-6). Success is the dense re-check's, as in a cold plan.
-* **min-torque**: :func:`~excavator_pin.planner.solve_min_torque` at the script's duration, likewise.
+* **min-torque**: :func:`~excavator_pin.planner.solve_min_torque` at the script's duration, likewise
+  (the same stop; a cold plan's relative stop is :data:`~excavator_pin.screening.MIN_TORQUE_RTOL`,
+  3e-6). 30 held-out tasks of a min-torque library (``bench_library.py --modes min-torque``): 4.0x
+  faster than cold with the cold plan's stop, 7.2x with the polish's, the squared-torque objective
+  +0.007 % of the cold plan's (median; +0.25 % at most, another local minimum either way).
 * **min-time**: the direct formulation as above; min-time's line search below it
   (:func:`~excavator_pin.search.solve_min_time`, which proves a duration ``tf_tol`` shorter infeasible
   by failing solves from every start, the cold one included) costs as much as in a cold plan whatever
@@ -282,6 +286,7 @@ def _cold(mode: str, client, bc, spec, opts, guess, labels):
     return solve_min_time(client, bc, spec.tf, options=opts, guess=guess, **labels)
 
 
+_FROM_TORQUE = ", SLSQP started from the nearest plans' BFGS matrix"
 _FROM = f", SLSQP started from the nearest plans' BFGS matrix (its eigenvalues at least {POLISH_SCALE:g})"
 
 
@@ -292,11 +297,23 @@ def _polish_phase(mode: str, client, bc, spec, opts, guess, labels, start: Phase
     source = start.source or "the library's motion"
     where = f"from {source} on the nearest plans' {o.samples}-sample grid"
     if mode == "min-torque":
+        # the nearest plans' matrix as stored (not floored: the objective J has another scale than tf, and
+        # floors of 1 and 10 gave 4.1x and 4.3x against 4.0x), the polish's stop as for the direct solves
         h = (start.hessians or {}).get("min-torque")
         r = solve_min_torque(
-            client, bc, spec.tf, options=o, x0=x0, extra_samples=start.added_samples, hessian=h, **labels
+            client,
+            bc,
+            spec.tf,
+            options=o,
+            x0=x0,
+            extra_samples=start.added_samples,
+            hessian=h,
+            rtol=POLISH_RTOL,
+            rtol_from_start=True,
+            row_tol=POLISH_ROW_TOL,
+            **labels,
         )
-        return r, f"min-torque {where}{_FROM if h is not None else ''}"
+        return r, f"min-torque {where}{_FROM_TORQUE if h is not None else ''}"
     # a polish that wanders (SLSQP restarts its matrix at the identity; the dig at a binding grade has needed
     # 140 iterations from a start 1.5 % long) is cut short and the phase planned cold instead
     o = replace(o, maxiter=max(1, round(POLISH_MAXITER * opts.maxiter)))

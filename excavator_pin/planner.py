@@ -194,9 +194,20 @@ class PlannerOptions:
 
 
 def _slsqp_min_torque(
-    prob: _Problem, x: np.ndarray, tf: float, opts: PlannerOptions, phase: str, stall: int = 0, hessian=None
+    prob: _Problem,
+    x: np.ndarray,
+    tf: float,
+    opts: PlannerOptions,
+    phase: str,
+    stall: int = 0,
+    hessian=None,
+    rtol: float | None = None,
+    from_start: bool = False,
+    row_tol: float | None = None,
 ):
-    """One (screened) SLSQP run of the minimum-torque problem on the grid of ``prob``."""
+    """One (screened) SLSQP run of the minimum-torque problem on the grid of ``prob``; ``rtol`` (None =
+    :data:`~excavator_pin.screening.MIN_TORQUE_RTOL`), ``from_start``, ``row_tol``: see
+    :func:`~excavator_pin.screening.run_slsqp`."""
     return run_slsqp(
         prob,
         x,
@@ -210,7 +221,9 @@ def _slsqp_min_torque(
         phase=phase,
         stall=stall,
         hessian=hessian,
-        rtol=MIN_TORQUE_RTOL,
+        rtol=MIN_TORQUE_RTOL if rtol is None else rtol,
+        from_start=from_start,
+        row_tol=row_tol,
     )
 
 
@@ -285,6 +298,14 @@ def with_blas_threads(fn):
     return wrapper
 
 
+def _check_stop(rtol: float | None, row_tol: float | None) -> None:
+    """Refuse a relative stop outside [0, 1) and a row tolerance outside [0, OPT_TOL]."""
+    if rtol is not None and not (0.0 <= rtol < 1.0):
+        raise ExcavatorPinError(f"rtol = {rtol!r}: expected a relative tolerance in [0, 1)")
+    if row_tol is not None and not (0.0 <= row_tol <= OPT_TOL):
+        raise ExcavatorPinError(f"row_tol = {row_tol!r}: expected a tolerance in [0, {OPT_TOL:g}] (OPT_TOL)")
+
+
 @with_blas_threads
 def solve_min_torque(
     client: PlanningClient,
@@ -301,6 +322,9 @@ def solve_min_torque(
     extra_samples: np.ndarray | None = None,
     objective=None,
     hessian: np.ndarray | None = None,
+    rtol: float | None = None,
+    rtol_from_start: bool = False,
+    row_tol: float | None = None,
 ) -> PhaseResult:
     """Minimum-torque trajectory for a fixed duration.
 
@@ -329,11 +353,18 @@ def solve_min_torque(
         hessian: SLSQP's BFGS matrix to start from (packed n (n + 1) / 2 vector of the n free
             control-point coordinates, e.g. another solve's ``PhaseResult._hessian``); None = the
             identity (unchanged). A matrix of another size is ignored (:func:`excavator_pin.sqp.slsqp`).
+        rtol: the SLSQP runs' relative stop (None = :data:`~excavator_pin.screening.MIN_TORQUE_RTOL`);
+        rtol_from_start: the step from a run's start counts as a change of the objective too (a warm
+            start's polish);
+        row_tol: how far above ``1 - margin`` a row of the optimisation grid may end (None = 1e-6, at
+            most :data:`~excavator_pin.recheck.OPT_TOL`); see :func:`~excavator_pin.screening.run_slsqp`.
+            The dense re-check decides success whatever these are.
 
     Returns:
         A :class:`PhaseResult`; ``success`` is False with a message when SLSQP
         fails or a constraint is violated on the dense grid.
     """
+    _check_stop(rtol, row_tol)
     opts = options or PlannerOptions()
     t0 = time.perf_counter()
     failed = _precheck(client, bc, tf, opts, guess, phase, "min-torque", t0, (start_label, end_label))
@@ -344,7 +375,7 @@ def solve_min_torque(
     out, res = _solve_refining(
         prob,
         x,
-        lambda p, x, h=None: _slsqp_min_torque(p, x, tf, opts, phase, stall, h),
+        lambda p, x, h=None: _slsqp_min_torque(p, x, tf, opts, phase, stall, h, rtol, rtol_from_start, row_tol),
         lambda p, res, it: _finish(p, res.x, tf, res, "min-torque", phase, t0, it),
         f"{phase} min-torque tf={tf:.3f} s",
         hessian=hessian,
@@ -441,10 +472,7 @@ def solve_min_time_direct(
     ``row_tol``: how far above ``1 - margin`` a row of the optimisation grid may end (None = 1e-6; see
     :func:`~excavator_pin.screening.run_slsqp`); the dense re-check's ``1 + RATIO_TOL`` decides success.
     """
-    if row_tol is not None and not (0.0 <= row_tol <= OPT_TOL):
-        raise ExcavatorPinError(f"row_tol = {row_tol!r}: expected a tolerance in [0, {OPT_TOL:g}] (OPT_TOL)")
-    if rtol is not None and not (0.0 <= rtol < 1.0):
-        raise ExcavatorPinError(f"rtol = {rtol!r}: expected a relative tolerance in [0, 1)")
+    _check_stop(rtol, row_tol)
     opts = options or PlannerOptions()
     for v in (bc.v0, bc.v1, bc.a0, bc.a1):
         if v is not None and np.any(np.asarray(v) != 0):

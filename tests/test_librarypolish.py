@@ -241,6 +241,40 @@ def test_direct_polish_starts_slsqp_from_a_floored_matrix(motion_library, monkey
     assert all(("100 I" in s) == (p.phase in lp.HESSIAN_SKIP) for s, p in zip(solved, pol.phases))
 
 
+def test_min_torque_polish_solves_with_the_polishs_stop(motion_library, monkeypatch):
+    """A min-torque polish of a phase: solve_min_torque at the script's duration from the generated start, with
+    the polish's stop (POLISH_RTOL from the start, rows to POLISH_ROW_TOL) and the neighbour's matrix as stored
+    (not floored); the result is the planner's verified one."""
+    import excavator_pin.librarypolish as lp
+    from excavator_pin.spline import BoundaryConditions
+
+    seen = []
+    real = lp.solve_min_torque
+
+    def spy(client, bc, tf, **kw):
+        seen.append(kw)
+        return real(client, bc, tf, **kw)
+
+    monkeypatch.setattr(lp, "solve_min_torque", spy)
+    task = {"dig_x": 7.3, "truck_swing": 1.45}
+    t = motion_library._task(task, None)
+    g, p = motion_library._group(t, False)
+    script = motion_library._load_task_script(t)[0]
+    ends = [(s.start, s.end) for s in script.phases]
+    gen = motion_library.query(**task)
+    k = [s.name for s in script.phases].index("return")
+    spec, start = script.phases[k], motion_library._starts(g, p, ends, gen)[k]
+    start.hessians = {}
+    client = phase_client(motion_library.model, spec.name, script, spec.start, spec.end)
+    labels = {"phase": spec.name}
+    r, what = lp._polish_phase(
+        "min-torque", client, BoundaryConditions(spec.start, spec.end), spec, script.options, None, labels, start, False
+    )
+    assert r.success and r.mode == "min-torque" and r.tf == spec.tf and what.startswith("min-torque from")
+    assert seen[0]["rtol"] == lp.POLISH_RTOL and seen[0]["rtol_from_start"] and seen[0]["row_tol"] == lp.POLISH_ROW_TOL
+    assert seen[0]["hessian"] is None  # no matrix: SLSQP's identity, as a cold min-torque solve
+
+
 def test_library_without_matrices_still_loads_and_polishes(library_built, tmp_path):
     """A library built before the matrices were stored (no hessians.npz, no "hessians" in its index) loads,
     fits and polishes from the identity, exactly as a polish told to use no matrix."""

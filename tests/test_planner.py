@@ -141,6 +141,19 @@ def test_direct_relative_stop_ends_earlier_near_the_same_minimum(return_setup):
         solve_min_time_direct(client, bc, 4.5, phase="return", rtol=1.5)
 
 
+def test_min_torque_polish_stop_from_the_optimum_is_short_and_verified(return_setup):
+    """solve_min_torque with the polish's stop (rtol 1e-4 from the start, rows to 1e-4) from its own converged
+    trajectory: at most two iterations, the dense re-check passes, J the same to 1e-4; bad values refused."""
+    client, bc = return_setup
+    ref = solve_min_torque(client, bc, 5.0, phase="return")
+    again = solve_min_torque(client, bc, 5.0, phase="return", x0=ref._x, rtol=1e-4, rtol_from_start=True, row_tol=1e-4)
+    assert ref.success and again.success, again.message
+    assert again.iterations <= 2 and again.objective == pytest.approx(ref.objective, rel=1e-4)
+    for bad in ({"rtol": -1.0}, {"row_tol": 0.1}):
+        with pytest.raises(ep.ExcavatorPinError, match=next(iter(bad))):
+            solve_min_torque(client, bc, 5.0, phase="return", **bad)
+
+
 def test_direct_polish_stop_from_the_optimum_is_short_and_verified(return_setup):
     """The polish's stop (rtol 1e-4 counted from the start, rows to 1e-4 of 1 - margin) from a converged
     trajectory: one or two iterations, the dense re-check passes, the same duration to 2e-4; a row_tol
