@@ -261,7 +261,8 @@ class MotionLibrary:
             dig_x, dig_depth, truck_swing, truck_distance: the task (m, m, rad, m; see
                 :mod:`excavator_pin.libraryspec`); a parameter the library does not vary may be left out.
             soil: a preset name or a soil file of the library (may be left out with one soil).
-            mode: the library's mode to generate (default: its first).
+            mode: the library's mode to generate (default: the first of its modes by name, as
+                ``manifest["modes"]`` lists them: min-time, min-time-direct, min-torque).
             polish: warm-start the planner from the generated motion, on the optimisation grid of the
                 nearest training plan, and return its result (:mod:`excavator_pin.librarypolish`: with
                 min-time the direct formulation's, labelled so, unless a shorter duration looks
@@ -283,7 +284,7 @@ class MotionLibrary:
             every constraint holds on the dense re-check grid, its message names a violated limit;
             ``provenance["library"]`` records the task, the query time and whether it was polished (a polish
             without ``retime`` or ``dense`` does not re-check the generated motion it starts from: its
-            ``generated_success`` is None).
+            ``generated_success`` and ``recheck_samples`` are None).
             The task's script text is :meth:`task_script`; :meth:`save` writes both. The query runs with
             the base script's ``[options] blas_threads`` BLAS threads (1 by default), restored afterwards.
 
@@ -306,7 +307,10 @@ class MotionLibrary:
             check_query_units(self.model, {k: params.get(k) for k in NUMERIC_KEYS})  # mm or degrees, named as such
             task = self._task(params, mode)
             if search and not (polish and task.mode == "min-time"):
-                raise LibraryError("search: min-time's line search below a polished duration needs polish and min-time")
+                raise LibraryError(
+                    "search=True / --search: min-time's line search below a polished duration needs polish=True / "
+                    f"--polish and mode min-time (this query: polish {bool(polish)}, mode {task.mode})"
+                )
             g, p = self._group(task, extrapolate)
             script = self._fast_task_script(task)  # a polish loads the full script only if a cold start needs it
             ends = [(s.start, s.end) for s in script.phases]
@@ -336,7 +340,9 @@ class MotionLibrary:
                 "extrapolated": bool(extrapolate and outside_fit(task, g, p)),  # the grade and fixed values too
                 "retimed": {ph.phase: ph.tf / tf for ph, (_, tf) in zip(result.phases, generated) if ph.tf != tf},
                 "dense": bool(dense),
-                "recheck_samples": {
+                "recheck_samples": None  # not re-checked (a polish without retime or dense)
+                if result.success is None
+                else {
                     sp.name: _recheck_samples(script.options, grids[i] if grids else None)
                     for i, sp in enumerate(script.phases)
                 },

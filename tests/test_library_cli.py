@@ -534,3 +534,78 @@ def test_a_library_folder_that_cannot_be_made_is_named(tmp_path):
     spec = _spec(tmp_path, 'modes = ["min-time-direct"]\n[grid]\ndig_x = [7.0, 7.6]\n')
     with pytest.raises(LibraryError, match=r"--out .*file/lib: cannot make a folder in .*file \("):
         _prepare(tmp_path / "file" / "lib", spec)  # (was '[Errno 20] ...: .../.lib.partial-...')
+
+
+# -- fourth new-user pass: query output folders, what a polish re-checked, --retime with --polish, --search ------
+
+
+def test_a_query_into_a_folder_inside_a_library_is_refused(fitted_copy, capsys):
+    """A library's plan, base and fit folders carry excavator-pin's marker: a query's --out there used to
+    replace a training plan (its entry.json and hessians.npz lost) or the base script without a word."""
+    plan = next(p for p in (fitted_copy / "plans" / "min-time-direct").iterdir() if (p / "entry.json").is_file())
+    before = sorted(x.name for x in plan.iterdir())
+    base = (fitted_copy / "base" / "script.toml").read_text()
+    argv = ["library", "query", str(fitted_copy), "--dig-x", "7.3", "--truck-swing", "1.4", "--no-figures"]
+    for out in (plan, fitted_copy / "base", fitted_copy / "plans" / "new"):
+        rc, _, err = _cli(capsys, *argv, "--out", str(out))
+        assert rc == 2 and "Traceback" not in err, err
+        assert f"--out {out}: is inside the motion library {fitted_copy.resolve()}; write the query to a" in err
+    assert sorted(x.name for x in plan.iterdir()) == before and "entry.json" in before
+    assert (fitted_copy / "base" / "script.toml").read_text() == base
+    assert not (fitted_copy / "plans" / "new").exists() and not plan.with_name(plan.name + "-failed").exists()
+
+
+def test_a_polish_says_it_did_not_recheck_the_generated_motion(fitted_copy, tmp_path, capsys):
+    """A polish without --retime or --dense does not re-check the generated motion it starts from: the query
+    line said 'with the 151-sample re-check' and result.json recorded the samples of a check never run."""
+    argv = ["library", "query", str(fitted_copy), "--dig-x", "7.3", "--truck-swing", "1.4", "--no-figures", "--polish"]
+    rc, out, err = _cli(capsys, *argv, "--out", str(tmp_path / "p"))
+    assert rc == 0, err
+    assert "ms, not re-checked: the polish verifies its own result (the first query" in out and "re-check (" not in out
+    rec = json.loads((tmp_path / "p" / "result.json").read_text())["provenance"]["library"]
+    assert rec["generated_success"] is None and rec["recheck_samples"] is None
+    rc, out, err = _cli(capsys, *argv, "--dense", "--out", str(tmp_path / "d"))
+    assert rc == 0, err
+    rec = json.loads((tmp_path / "d" / "result.json").read_text())["provenance"]["library"]
+    assert rec["generated_success"] in (True, False) and set(rec["recheck_samples"]) == {
+        "dig",
+        "lift",
+        "dump",
+        "return",
+    }
+    assert "ms with the re-check on dig " in out and "(--dense)" in out and "not re-checked" not in out
+
+
+def test_retime_with_a_polish_says_which_motion_the_polish_started_from():
+    """A min-time polish starts from the min-time-direct plans' motion as generated: --retime slowed the
+    min-time motion, which the polish did not use (the line said the polish's start was slowed down)."""
+    from excavator_pin.cli.library import _retimed
+
+    rec = {"polished": True, "retimed": {"dig": 1.085}, "asked_mode": "min-time", "start_mode": "min-time-direct"}
+    line = _retimed(rec)
+    assert "generated min-time motion was slowed down (dig x1.0850)" in line
+    assert "polish started from the library's min-time-direct motion, as generated" in line
+    line = _retimed({**rec, "start_mode": "min-time"})
+    assert line == "the generated motion the polish started from was slowed down: dig x1.0850"
+    assert _retimed({"polished": False, "retimed": {"dig": 1.085}}) == "slowed down to hold every limit: dig x1.0850"
+
+
+def test_search_without_a_min_time_polish_is_named_by_its_options(fitted_copy, tmp_path, capsys):
+    argv = ["library", "query", str(fitted_copy), "--dig-x", "7.3", "--truck-swing", "1.4", "--search"]
+    rc, _, err = _cli(capsys, *argv, "--out", str(tmp_path / "q"))
+    assert rc == 2 and "Traceback" not in err
+    assert "--search: min-time's line search below a polished duration needs polish=True / --polish and mode " in err
+    assert "(this query: polish False, mode min-time-direct)" in err and not (tmp_path / "q").exists()
+
+
+def test_the_default_mode_of_a_query_is_the_first_by_name(tmp_path, capsys):
+    """The manifest lists a library's modes by name, whatever the spec's order: --help said 'its first'."""
+    from excavator_pin.cli import main
+
+    lib = tmp_path / "lib"
+    _, _, manifest = _prepare(lib, _spec(tmp_path, 'modes = ["min-time-direct", "min-time"]\n[grid]\ndig_x = [7.0]\n'))
+    assert manifest["modes"][0] == "min-time"
+    with pytest.raises(SystemExit):
+        main(["library", "query", "--help"])
+    text = " ".join(capsys.readouterr().out.split()).replace("- ", "-")  # (argparse wraps at hyphens)
+    assert "(default: the first of its modes by name: min-time, min-time-direct, min-torque)" in text

@@ -213,8 +213,10 @@ def _query(args: argparse.Namespace) -> int:
     from .planning import _failed_target, _holds_success, _print_cycle
 
     out = Path(args.out)
-    if (out / "library.json").is_file():
-        raise LibraryError(f"--out {out}: is a motion library; write the query to a folder of its own")
+    held = next((d for d in (out.resolve(), *out.resolve().parents) if (d / "library.json").is_file()), None)
+    if held is not None:  # its plan, base and fit folders carry excavator-pin's marker: replaceable otherwise
+        where = "is a motion library" if held == out.resolve() else f"is inside the motion library {held}"
+        raise LibraryError(f"--out {out}: {where}; write the query to a folder of its own, outside any library")
     with StagedFolder(out, known=QUERY_FILES, marker=f"excavator-pin {_version()} library query") as stage:
         args.stage = stage
         lib = MotionLibrary.load(args.libdir)
@@ -246,17 +248,9 @@ def _query(args: argparse.Namespace) -> int:
             result.energy = cycle_energy(lib.model, result).to_dict()
         _print_cycle(result, lib.model.name, lib.model)
         how = f"polished in {rec['polish_time_s']:.2f} s; " if rec["polished"] else ""
-        samples = sorted(set((rec.get("recheck_samples") or {}).values()))
-        if len(samples) == 1:
-            check = f"the {samples[0]}-sample re-check"
-        elif samples:
-            check = "the re-check on " + ", ".join(f"{n} {m}" for n, m in rec["recheck_samples"].items()) + " samples"
-        else:
-            check = "the re-check"
         print(
-            f"  {how}generated in {rec['query_time_s'] * 1e3:.1f} ms with {check}"
-            f"{' (--dense)' if rec.get('dense') else ''} (the first query of a process includes loading the "
-            "dynamics kernels)"
+            f"  {how}generated in {rec['query_time_s'] * 1e3:.1f} ms{_checked(rec)} (the first query of a process "
+            "includes loading the dynamics kernels)"
         )
         if rec.get("extrapolated"):
             print(
@@ -266,12 +260,7 @@ def _query(args: argparse.Namespace) -> int:
         for ph in rec.get("solved") or []:
             print(f"  {ph['phase']}: {ph['solved'].replace('asked for (search=True)', 'asked for by --search')}")
         if rec.get("retimed"):
-            what = (
-                "the generated motion the polish started from was slowed down"
-                if rec["polished"]
-                else "slowed down to hold every limit"
-            )
-            print(f"  {what}: " + ", ".join(f"{n} x{k:.4f}" for n, k in rec["retimed"].items()))
+            print(f"  {_retimed(rec)}")
         written = lib.save(result, stage.path)
         if not args.no_figures:
             from ..report import plot_cycle
@@ -297,6 +286,32 @@ def _query(args: argparse.Namespace) -> int:
         )
         return 1
     return 0
+
+
+def _checked(rec: dict) -> str:
+    """How the generated motion of a query's record (``provenance["library"]``) was re-checked, for its line."""
+    if rec.get("recheck_samples") is None:  # a polish without --retime or --dense
+        return ", not re-checked: the polish verifies its own result"
+    samples = sorted(set(rec["recheck_samples"].values()))
+    if len(samples) == 1:
+        check = f"the {samples[0]}-sample re-check"
+    else:
+        check = "the re-check on " + ", ".join(f"{n} {m}" for n, m in rec["recheck_samples"].items()) + " samples"
+    return f" with {check}{' (--dense)' if rec.get('dense') else ''}"
+
+
+def _retimed(rec: dict) -> str:
+    """The line of a query's record that says which generated phases --retime slowed down (and whether the
+    polish started from them: a min-time polish starts from the min-time-direct plans' motion instead)."""
+    factors = ", ".join(f"{n} x{k:.4f}" for n, k in rec["retimed"].items())
+    if not rec.get("polished"):
+        return f"slowed down to hold every limit: {factors}"
+    if rec.get("start_mode", rec.get("asked_mode")) != rec.get("asked_mode"):
+        return (
+            f"the generated {rec['asked_mode']} motion was slowed down ({factors}), but the polish started from "
+            f"the library's {rec['start_mode']} motion, as generated (--retime changed nothing it returns)"
+        )
+    return f"the generated motion the polish started from was slowed down: {factors}"
 
 
 def _check_given(lib, asked: dict, mode: str | None, soil: str | None) -> str | None:
@@ -376,7 +391,8 @@ def add_commands(sub) -> None:
         "--mode",
         default=None,
         choices=["min-time", "min-torque", "min-time-direct"],
-        help="the library's mode to generate (default: its first)",
+        help="the library's mode to generate (default: the first of its modes by name: min-time, "
+        "min-time-direct, min-torque)",
     )
     q.add_argument(
         "--polish",
