@@ -36,7 +36,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from .cycle import CycleResult, phase_client
+from .cycle import CycleResult, hydraulics_record, phase_client
 from .librarybuild import INDEX, MANIFEST, LibraryError, read_index
 from .librarycheck import check_generated, retimed
 from .libraryfit import GroupFit, group_file
@@ -434,7 +434,9 @@ class MotionLibrary:
             phases.append(r)
             if spec.name == "dig":
                 payload = min(r.swept_volume, self.model.bucket.capacity) * script.soil.gamma
-        return CycleResult(task.mode, phases, "script.toml", script.truck, script.terrain.to_dict())
+        result = CycleResult(task.mode, phases, "script.toml", script.truck, script.terrain.to_dict())
+        result.hydraulics = hydraulics_record(client, script)  # what it was checked with, as a plan records it
+        return result
 
     def _client(self, script, spec, soil: str, payload: float):
         """The phase's planning client, as :func:`~excavator_pin.cycle.phase_client` builds it (cached).

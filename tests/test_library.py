@@ -501,3 +501,15 @@ def test_no_grade_is_none_not_0_and_old_indexes_still_read(library_built, motion
     assert all(g["fixed"]["dig_depth"] is None for g in fit["groups"])
     old = {**e, "params": {**e["params"], "dig_depth": 0.0}}  # an index written before: the same task and key
     assert Task.from_entry(old) == Task.from_entry(e) and Task.from_entry(old).key == e["key"]
+
+
+def test_a_generated_motion_records_the_hydraulics_it_was_checked_with(motion_library, tmp_path):
+    """result.json's ``hydraulics`` of a generated (or retimed) query was null: it is what a plan records, the
+    same as the polished plan's of that task (circuit, its work mode, the reserves)."""
+    task = {"dig_x": 7.3, "truck_swing": 1.45}
+    gen = motion_library.query(**task)
+    pol = motion_library.query(**task, polish=True)
+    assert pol.hydraulics and gen.hydraulics == pol.hydraulics
+    assert motion_library.query(**task, retime=True).hydraulics == pol.hydraulics
+    motion_library.save(gen, tmp_path / "q")
+    assert json.loads((tmp_path / "q" / "result.json").read_text())["hydraulics"] == pol.hydraulics
