@@ -30,6 +30,8 @@ import copy
 import hashlib
 import json
 import logging
+import numbers
+import os
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -178,10 +180,13 @@ class MotionLibrary:
                 if len(grid[k]) != 1:
                     raise LibraryError(f"{k}: give a value ({UNITS[k]}); {successful_values(self.fits, mode, k, grid)}")
                 v = grid[k][0]
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
-                raise LibraryError(f"{k} = {v!r}: expected a finite number ({UNITS[k]})")
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real) or not np.isfinite(v):
+                raise LibraryError(f"{k} = {v!r}: expected a finite number ({UNITS[k]})")  # (numpy's too)
             vals[k] = float(v)
-        soil = params.get("soil") or (grid["soil"][0] if len(grid["soil"]) == 1 else None)
+        soil = params.get("soil")
+        if soil is not None and not isinstance(soil, (str, os.PathLike)):
+            raise LibraryError(f"soil = {soil!r}: expected a preset name or a soil file of the library {grid['soil']}")
+        soil = os.fspath(soil) if soil else (grid["soil"][0] if len(grid["soil"]) == 1 else None)
         if soil is None:
             raise LibraryError(f"soil: give one of {grid['soil']}")
         if soil not in PRESETS and Path(soil).is_file():

@@ -513,3 +513,17 @@ def test_a_generated_motion_records_the_hydraulics_it_was_checked_with(motion_li
     assert motion_library.query(**task, retime=True).hydraulics == pol.hydraulics
     motion_library.save(gen, tmp_path / "q")
     assert json.loads((tmp_path / "q" / "result.json").read_text())["hydraulics"] == pol.hydraulics
+
+
+def test_numpy_numbers_and_a_path_soil_are_a_task_and_other_types_are_named(motion_library):
+    """np.float32 / np.int64 parameters were refused as 'expected a finite number' (not Python floats or ints),
+    and soil=3 ended in a TypeError from pathlib."""
+    ref = motion_library.query(dig_x=7.3, truck_swing=1.45)
+    r = motion_library.query(dig_x=np.float32(7.3), truck_swing=np.float64(1.45), truck_distance=np.int64(6))
+    assert r.provenance["library"]["task"]["dig_x"] == float(np.float32(7.3))
+    assert abs(r.duration - ref.duration) < 1e-3 * ref.duration
+    assert motion_library.query(dig_x=7.3, truck_swing=1.45, soil=Path("loam")).duration == ref.duration
+    with pytest.raises(LibraryError, match=r"soil = 3: expected a preset name or a soil file of the library \["):
+        motion_library.query(dig_x=7.3, truck_swing=1.45, soil=3)
+    with pytest.raises(LibraryError, match=r"dig_x = np\.True_: expected a finite number \(m\)"):
+        motion_library.query(dig_x=np.True_, truck_swing=1.45)
