@@ -321,7 +321,10 @@ class MotionLibrary:
             ends = [(s.start, s.end) for s in script.phases]
             generated = g.predict(p, ends)
             if retime and task.mode == "min-torque":
-                raise LibraryError("retime: a min-torque motion keeps the script's durations; it cannot be slowed down")
+                raise LibraryError(
+                    "retime=True / --retime: a min-torque motion keeps the script's durations; it cannot be slowed "
+                    "down (retime is for min-time and min-time-direct)"
+                )
             grids = None
             if dense:
                 grids = [s.samples for s in self._starts(g, p, ends, CycleResult(task.mode, [], ""), finest=True)]

@@ -527,3 +527,16 @@ def test_numpy_numbers_and_a_path_soil_are_a_task_and_other_types_are_named(moti
         motion_library.query(dig_x=7.3, truck_swing=1.45, soil=3)
     with pytest.raises(LibraryError, match=r"dig_x = np\.True_: expected a finite number \(m\)"):
         motion_library.query(dig_x=np.True_, truck_swing=1.45)
+
+
+def test_retime_of_a_min_torque_motion_is_refused_by_its_options(motion_library):
+    """(Its message named neither the option nor the modes it is for.) The session's library holds min-time-direct
+    only: a shallow copy relabels its fit as min-torque, enough to reach the check."""
+    import copy
+
+    lib = copy.copy(motion_library)
+    lib.manifest = {**motion_library.manifest, "modes": ["min-torque"]}
+    lib.fits = {("min-torque", soil): g for (_, soil), g in motion_library.fits.items()}
+    assert lib.query(dig_x=7.3, truck_swing=1.45).mode == "min-torque"  # the relabelled library answers
+    with pytest.raises(LibraryError, match=r"retime=True / --retime: a min-torque motion keeps the script's dura"):
+        lib.query(dig_x=7.3, truck_swing=1.45, retime=True)
