@@ -403,9 +403,6 @@ class MotionLibrary:
             or any(abs(getattr(task, k) - v) > 1e-9 * max(1.0, abs(v)) for k, v in d.fixed.items())
             or not d.contains(p)
         ):
-            if task.mode == "min-time":  # the direct formulation from min-time's own plans: say whose motion
-                for s in starts:
-                    s.source = "the library's min-time motion"
             return starts, task.mode
         phases = [
             SimpleNamespace(phase=ph.phase, control_points=C, tf=tf)

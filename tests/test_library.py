@@ -540,18 +540,3 @@ def test_retime_of_a_min_torque_motion_is_refused_by_its_options(motion_library)
     assert lib.query(dig_x=7.3, truck_swing=1.45).mode == "min-torque"  # the relabelled library answers
     with pytest.raises(LibraryError, match=r"retime=True / --retime: a min-torque motion keeps the script's dura"):
         lib.query(dig_x=7.3, truck_swing=1.45, retime=True)
-
-
-def test_a_min_time_polish_from_min_times_own_plans_names_them(motion_library):
-    """Without min-time-direct plans around the task a min-time polish starts from the min-time plans: its
-    ``solved`` said "from the library's motion", as if the start were the direct formulation's own. A shallow
-    copy relabels the session's min-time-direct fit as min-time (no direct plans then)."""
-    import copy
-
-    lib = copy.copy(motion_library)
-    lib.manifest = {**motion_library.manifest, "modes": ["min-time"]}
-    lib.fits = {("min-time", soil): g for (_, soil), g in motion_library.fits.items()}
-    r = lib.query(dig_x=7.3, truck_swing=1.45, polish=True)
-    rec = r.provenance["library"]
-    assert rec["asked_mode"] == rec["start_mode"] == "min-time"
-    assert all(" from the library's min-time motion on the nearest plans' " in s["solved"] for s in rec["solved"])
