@@ -491,6 +491,9 @@ class MotionLibrary:
         task = getattr(result, "_library_task", None)
         if task is None:
             raise LibraryError("save: not a result of MotionLibrary.query (it carries no task)")
+        home = self.folder.resolve()
+        if folder.resolve() == home or home in folder.resolve().parents:  # its base/, plans/ ... would be overwritten
+            raise LibraryError(f"save: {folder} is inside the motion library {home}; save to a folder outside it")
         text, files = self.task_script(task)
         # the task's script is recorded by its SHA-256, so that `simulate` can tell an edited script.toml from
         # the one the motion was generated for; no path: it is the folder's own script.toml (the folder may be a

@@ -540,3 +540,17 @@ def test_retime_of_a_min_torque_motion_is_refused_by_its_options(motion_library)
     assert lib.query(dig_x=7.3, truck_swing=1.45).mode == "min-torque"  # the relabelled library answers
     with pytest.raises(LibraryError, match=r"retime=True / --retime: a min-torque motion keeps the script's dura"):
         lib.query(dig_x=7.3, truck_swing=1.45, retime=True)
+
+
+def test_a_result_is_not_saved_into_its_library(motion_library, tmp_path):
+    """save() into the library's base/ replaced the base script every later load reads (and plans/ a training
+    plan's files): refused, nothing written; a folder outside it is fine."""
+    r = motion_library.query(dig_x=7.3, truck_swing=1.45)
+    base = motion_library.folder / "base" / "script.toml"
+    before = base.read_text()
+    for folder in (motion_library.folder / "base", motion_library.folder, motion_library.folder / "plans" / "x"):
+        with pytest.raises(LibraryError, match="is inside the motion library .*; save to a folder outside it"):
+            motion_library.save(r, folder)
+    assert base.read_text() == before and not (motion_library.folder / "result.json").exists()
+    assert not (motion_library.folder / "plans" / "x").exists()
+    assert "script.toml" in motion_library.save(r, tmp_path / "q") and (tmp_path / "q" / "result.json").is_file()
