@@ -609,3 +609,24 @@ def test_the_default_mode_of_a_query_is_the_first_by_name(tmp_path, capsys):
         main(["library", "query", "--help"])
     text = " ".join(capsys.readouterr().out.split()).replace("- ", "-")  # (argparse wraps at hyphens)
     assert "(default: the first of its modes by name: min-time, min-time-direct, min-torque)" in text
+
+
+def test_a_build_interrupted_after_its_last_plan_says_only_the_fit_is_left(
+    library_built, tmp_path, capsys, monkeypatch
+):
+    """A SIGTERM while the cluster closed after the last plan said 'run the same command again to plan the rest'."""
+    from excavator_pin.cli._common import Interrupted
+
+    lib = tmp_path / "lib"
+    shutil.copytree(library_built["lib"], lib, ignore=shutil.ignore_patterns(".lock"))
+    n = len(read_index(lib)[0])
+
+    def interrupted(*a, progress=None, **k):
+        progress({"done": n, "failed": 0, "remaining": 0, "total": n})
+        raise Interrupted(15)
+
+    monkeypatch.setattr(librarybuild, "build_library", interrupted)
+    rc, _, err = _cli(capsys, "library", "build", str(library_built["spec"]), "--out", str(lib))
+    assert rc == 143
+    assert f"every task is planned and stored in {lib} ({n} in its index); run the same command again to fit it" in err
+    assert "plan the rest" not in err

@@ -35,8 +35,10 @@ class _Progress:
         self.t0 = time.perf_counter()
         self.start_done = None
         self.last = 0.0
+        self.counts: dict = {}  # the last counts reported (done, failed, remaining, total)
 
     def __call__(self, c: dict) -> None:
+        self.counts = dict(c)
         if self.start_done is None:
             self.start_done = c["done"]
             if sys.stderr.isatty():
@@ -81,13 +83,17 @@ def _build(args: argparse.Namespace) -> int:
         )
     except Interrupted as exc:
         bar.close()
+        rest = "plan the rest"
         if Path(args.out, "library.json").is_file():
             entries, _ = read_index(args.out)
             stored = f"every plan finished so far is stored in {args.out} ({len(entries)} in its index)"
+            if bar.counts.get("total") and bar.counts.get("remaining") == 0:  # (while the cluster closed)
+                stored = f"every task is planned and stored in {args.out} ({len(entries)} in its index)"
+                rest = "fit it" if not args.no_fit else "finish it"
         else:
             stored = f"before {args.out} was made"
         print(
-            f"excavator-pin: library build interrupted: {stored}; run the same command again to plan the rest",
+            f"excavator-pin: library build interrupted: {stored}; run the same command again to {rest}",
             file=sys.stderr,
         )
         return 128 + exc.signum
