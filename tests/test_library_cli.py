@@ -630,3 +630,22 @@ def test_a_build_interrupted_after_its_last_plan_says_only_the_fit_is_left(
     assert rc == 143
     assert f"every task is planned and stored in {lib} ({n} in its index); run the same command again to fit it" in err
     assert "plan the rest" not in err
+
+
+def test_a_build_interrupted_while_fitting_says_the_plans_are_stored(library_built, tmp_path, capsys, monkeypatch):
+    """(It said 'interrupted by SIGINT; nothing was written'.)"""
+    from excavator_pin.cli._common import Interrupted
+    from excavator_pin.library import MotionLibrary
+
+    lib = tmp_path / "lib"
+    shutil.copytree(library_built["lib"], lib, ignore=shutil.ignore_patterns(".lock"))
+
+    def interrupted(self):
+        raise Interrupted(2)
+
+    monkeypatch.setattr(MotionLibrary, "fit", interrupted)
+    rc, _, err = _cli(capsys, "library", "build", str(library_built["spec"]), "--out", str(lib))
+    assert rc == 130 and "nothing was written" not in err
+    assert (
+        f"interrupted while fitting: every plan is stored in {lib}; fit it with: excavator-pin library fit {lib}" in err
+    )

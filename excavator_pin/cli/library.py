@@ -165,6 +165,13 @@ def _build(args: argparse.Namespace) -> int:
         except ExcavatorPinError as exc:
             print(f"excavator-pin: FAILED: not fitted: {exc}", file=sys.stderr)
             return 1
+        except Interrupted as exc:  # (it said "nothing was written": every plan is stored)
+            print(
+                f"excavator-pin: library build interrupted while fitting: every plan is stored in {args.out}; "
+                f"fit it with: excavator-pin library fit {args.out}",
+                file=sys.stderr,
+            )
+            return 128 + exc.signum
         _print_fit(summary)
     return 0
 
