@@ -649,3 +649,30 @@ def test_a_build_interrupted_while_fitting_says_the_plans_are_stored(library_bui
     assert (
         f"interrupted while fitting: every plan is stored in {lib}; fit it with: excavator-pin library fit {lib}" in err
     )
+
+
+def test_a_query_of_a_fit_older_than_the_index_warns(library_built, tmp_path, capsys):
+    """Plans added after the fit (a build resumed with --no-fit) were silently left out of every query."""
+    from excavator_pin.library import MotionLibrary
+
+    lib = tmp_path / "lib"
+    shutil.copytree(library_built["lib"], lib, ignore=shutil.ignore_patterns(".lock", "fit"))
+    index = lib / librarybuild.INDEX
+    full = index.read_text()
+    lines = full.splitlines(keepends=True)
+    n = sum(json.loads(x)["success"] for x in lines)
+    index.write_text("".join(lines[:-1]))  # the fit of all plans but the last
+    MotionLibrary.load(lib).fit()
+    index.write_text(full)
+    assert MotionLibrary.load(lib).unfitted() == {("min-time-direct", "loam"): (n - 1, n)}
+    argv = ["library", "query", str(lib), "--dig-x", "7.3", "--truck-swing", "1.4", "--no-figures"]
+    rc, _, err = _cli(capsys, *argv, "--out", str(tmp_path / "q"))
+    assert rc in (0, 1) and "Traceback" not in err
+    assert f"warning: {lib}: its fit holds fewer successful plans than its index (min-time-direct / loam: " in err
+    assert (
+        f"{n - 1} of {n}); the query generates from the fit as stored (refit: excavator-pin library fit {lib})" in err
+    )
+    MotionLibrary.load(lib).fit()
+    assert MotionLibrary.load(lib).unfitted() == {}
+    rc, _, err = _cli(capsys, *argv, "--out", str(tmp_path / "q2"))
+    assert "fewer successful plans" not in err

@@ -233,6 +233,13 @@ def _query(args: argparse.Namespace) -> int:
     with StagedFolder(out, known=QUERY_FILES, marker=f"excavator-pin {_version()} library query") as stage:
         args.stage = stage
         lib = MotionLibrary.load(args.libdir)
+        stale = lib.unfitted()
+        if stale:  # (a query used to generate from the old fit without a word)
+            groups = ", ".join(f"{m} / {s}: {a} of {b}" for (m, s), (a, b) in sorted(stale.items()))
+            _warn(
+                f"{args.libdir}: its fit holds fewer successful plans than its index ({groups}); the query "
+                f"generates from the fit as stored (refit: excavator-pin library fit {args.libdir})"
+            )
         asked = {"dig_x": args.dig_x, "dig_depth": args.dig_depth, "truck_swing": args.truck_swing}
         asked["truck_distance"] = args.truck_distance
         try:
