@@ -124,23 +124,6 @@ class MotionLibrary:
                 lib.fits[(g["mode"], g["soil"])] = GroupFit.load(folder / FIT_DIR / g["file"])
         return lib
 
-    def unfitted(self) -> dict[tuple[str, str], tuple[int, int]]:
-        """``(mode, soil) -> (plans its fit holds, successful plans in the index)`` where the index holds
-        successful plans the stored fit does not (planned after the fit, e.g. a build resumed with --no-fit);
-        {} when the fit is up to date or there is none."""
-        if not self.fits:
-            return {}
-        held: dict[tuple[str, str], list] = {}
-        for e in self.entries.values():
-            if e["success"] and e.get("phases"):
-                held.setdefault((e["mode"], e["params"]["soil"]), []).append(e["key"])
-        out = {}
-        for key, keys in held.items():
-            fitted = set(self.fits[key].keys) if key in self.fits else set()
-            if set(keys) - fitted:
-                out[key] = (len(fitted & set(keys)), len(keys))
-        return out
-
     # -- fitting -------------------------------------------------------------------------------------------
 
     def fit(self) -> dict:

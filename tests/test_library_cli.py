@@ -653,6 +653,7 @@ def test_a_build_interrupted_while_fitting_says_the_plans_are_stored(library_bui
 
 def test_a_query_of_a_fit_older_than_the_index_warns(library_built, tmp_path, capsys):
     """Plans added after the fit (a build resumed with --no-fit) were silently left out of every query."""
+    from excavator_pin.cli.library import _unfitted
     from excavator_pin.library import MotionLibrary
 
     lib = tmp_path / "lib"
@@ -664,7 +665,7 @@ def test_a_query_of_a_fit_older_than_the_index_warns(library_built, tmp_path, ca
     index.write_text("".join(lines[:-1]))  # the fit of all plans but the last
     MotionLibrary.load(lib).fit()
     index.write_text(full)
-    assert MotionLibrary.load(lib).unfitted() == {("min-time-direct", "loam"): (n - 1, n)}
+    assert _unfitted(MotionLibrary.load(lib)) == {("min-time-direct", "loam"): (n - 1, n)}
     argv = ["library", "query", str(lib), "--dig-x", "7.3", "--truck-swing", "1.4", "--no-figures"]
     rc, _, err = _cli(capsys, *argv, "--out", str(tmp_path / "q"))
     assert rc in (0, 1) and "Traceback" not in err
@@ -673,6 +674,6 @@ def test_a_query_of_a_fit_older_than_the_index_warns(library_built, tmp_path, ca
         f"{n - 1} of {n}); the query generates from the fit as stored (refit: excavator-pin library fit {lib})" in err
     )
     MotionLibrary.load(lib).fit()
-    assert MotionLibrary.load(lib).unfitted() == {}
+    assert _unfitted(MotionLibrary.load(lib)) == {}
     rc, _, err = _cli(capsys, *argv, "--out", str(tmp_path / "q2"))
     assert "fewer successful plans" not in err

@@ -233,7 +233,7 @@ def _query(args: argparse.Namespace) -> int:
     with StagedFolder(out, known=QUERY_FILES, marker=f"excavator-pin {_version()} library query") as stage:
         args.stage = stage
         lib = MotionLibrary.load(args.libdir)
-        stale = lib.unfitted()
+        stale = _unfitted(lib)
         if stale:  # (a query used to generate from the old fit without a word)
             groups = ", ".join(f"{m} / {s}: {a} of {b}" for (m, s), (a, b) in sorted(stale.items()))
             _warn(
@@ -306,6 +306,24 @@ def _query(args: argparse.Namespace) -> int:
         )
         return 1
     return 0
+
+
+def _unfitted(lib) -> dict[tuple[str, str], tuple[int, int]]:
+    """``(mode, soil) -> (plans its fit holds, successful plans in the index)`` of a :class:`MotionLibrary` where
+    the index holds successful plans its stored fit does not (planned after the fit, e.g. a build resumed with
+    --no-fit); {} when the fit is up to date or there is none."""
+    if not lib.fits:
+        return {}
+    held: dict[tuple[str, str], set] = {}
+    for e in lib.entries.values():
+        if e["success"] and e.get("phases"):
+            held.setdefault((e["mode"], e["params"]["soil"]), set()).add(e["key"])
+    out = {}
+    for key, keys in held.items():
+        fitted = set(lib.fits[key].keys) if key in lib.fits else set()
+        if keys - fitted:
+            out[key] = (len(fitted & keys), len(keys))
+    return out
 
 
 def _checked(rec: dict) -> str:
