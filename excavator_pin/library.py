@@ -70,6 +70,14 @@ def _recheck_samples(opts, samples: int | None = None) -> int:
     return opts.dense_factor * (max(samples or 0, opts.samples) - 1) + 1
 
 
+#: the task parameters that must be > 0, as in a spec's [grid] (what else to say)
+_POSITIVE = {
+    "dig_x": "",
+    "truck_distance": "",
+    "dig_depth": " (the dig's grade below the surface)",
+}
+
+
 class MotionLibrary:
     """A built motion library (see the module docstring).
 
@@ -182,6 +190,11 @@ class MotionLibrary:
                 v = grid[k][0]
             if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real) or not np.isfinite(v):
                 raise LibraryError(f"{k} = {v!r}: expected a finite number ({UNITS[k]})")  # (numpy's too)
+            no_grade = k == "dig_depth" and v == 0 and grid[k] == [0.0]
+            if k in _POSITIVE and v <= 0 and params.get(k) is not None and not no_grade:
+                # as a spec's [grid], with extrapolate too (a grade <= 0 was generated, labelled "no grade");
+                # 0 is a library without a grade's placeholder
+                raise LibraryError(f"{k} = {v:g} {UNITS[k]}: expected > 0 {UNITS[k]}{_POSITIVE[k]}")
             vals[k] = float(v)
         soil = params.get("soil")
         if soil is not None and not isinstance(soil, (str, os.PathLike)):

@@ -554,3 +554,15 @@ def test_a_result_is_not_saved_into_its_library(motion_library, tmp_path):
     assert base.read_text() == before and not (motion_library.folder / "result.json").exists()
     assert not (motion_library.folder / "plans" / "x").exists()
     assert "script.toml" in motion_library.save(r, tmp_path / "q") and (tmp_path / "q" / "result.json").is_file()
+
+
+def test_a_task_parameter_a_spec_refuses_is_refused_with_extrapolate_too(motion_library):
+    """A spec's [grid] needs dig_x, dig_depth and truck_distance > 0; a query with extrapolate generated at
+    dig_depth -0.8 and labelled the task "dig_depth none" (no grade). 0 stays a library without a grade's own."""
+    for k, v in (("dig_x", -7.3), ("dig_depth", -0.8), ("truck_distance", 0.0)):
+        task = {"dig_x": 7.3, "truck_swing": 1.45, k: v}
+        with pytest.raises(LibraryError, match=rf"^{k} = {v:g} m: expected > 0 m"):
+            motion_library.query(**task, extrapolate=True)
+    ref = motion_library.query(dig_x=7.3, truck_swing=1.45)
+    same = motion_library.query(dig_x=7.3, truck_swing=1.45, dig_depth=0.0)  # the library has no grade
+    assert same.duration == ref.duration and same.provenance["library"]["task"]["dig_depth"] is None
