@@ -70,12 +70,8 @@ def _recheck_samples(opts, samples: int | None = None) -> int:
     return opts.dense_factor * (max(samples or 0, opts.samples) - 1) + 1
 
 
-#: the task parameters that must be > 0, as in a spec's [grid] (what else to say)
-_POSITIVE = {
-    "dig_x": "",
-    "truck_distance": "",
-    "dig_depth": " (the dig's grade below the surface)",
-}
+#: the task parameters that must be > 0, as in a spec's [grid]
+_POSITIVE = ("dig_x", "dig_depth", "truck_distance")
 
 
 class MotionLibrary:
@@ -194,7 +190,8 @@ class MotionLibrary:
             if k in _POSITIVE and v <= 0 and params.get(k) is not None and not no_grade:
                 # as a spec's [grid], with extrapolate too (a grade <= 0 was generated, labelled "no grade");
                 # 0 is a library without a grade's placeholder
-                raise LibraryError(f"{k} = {v:g} {UNITS[k]}: expected > 0 {UNITS[k]}{_POSITIVE[k]}")
+                what = " (the dig's grade below the surface)" if k == "dig_depth" else ""
+                raise LibraryError(f"{k} = {v:g} {UNITS[k]}: expected > 0 {UNITS[k]}{what}")
             vals[k] = float(v)
         soil = params.get("soil")
         if soil is not None and not isinstance(soil, (str, os.PathLike)):
