@@ -262,18 +262,27 @@ def _grid(opts, samples: int | None):
 
 
 def _shorter_feasible(client, bc, opts, r, starts, phase: str) -> float | None:
-    """The first time-scaled start that holds every limit (with the margin) at tf (1 - tf_tol), else None."""
+    """The first time-scaled start that holds every limit (with the margin) at tf (1 - tf_tol), else None.
+
+    A start the machine cannot follow at all (a neighbour's shape on this task's end poses can take an
+    actuator past its range: the evaluation raises) is no evidence of a shorter duration and is passed over.
+    """
     tf = r.tf * (1.0 - opts.tf_tol)
     prob = _Problem(client, bc, opts, opts.samples)
     for C in starts:
         x = np.asarray(C, float)[3:-3].reshape(-1)
-        # the search's test (recheck._finish: _holds_margin), its cheap half first: the optimisation grid's
-        # rows within the margin; only a start that passes it is evaluated on the dense grid
-        ratio = prob.evaluate(x, tf, derivatives=False)["ratio"]
-        if not (np.all(np.isfinite(ratio)) and float(np.max(ratio, initial=-math.inf)) <= 1.0 - opts.margin + OPT_TOL):
+        try:
+            # the search's test (recheck._finish: _holds_margin), its cheap half first: the optimisation grid's
+            # rows within the margin; only a start that passes it is evaluated on the dense grid
+            ratio = prob.evaluate(x, tf, derivatives=False)["ratio"]
+            if not (
+                np.all(np.isfinite(ratio)) and float(np.max(ratio, initial=-math.inf)) <= 1.0 - opts.margin + OPT_TOL
+            ):
+                continue
+            if _finish(prob, x, tf, _NotSolved, "min-torque", phase, time.perf_counter(), 0)._holds_margin:
+                return tf
+        except ExcavatorPinError:  # e.g. LoopClosureError: a stroke out of its range at a sample
             continue
-        if _finish(prob, x, tf, _NotSolved, "min-torque", phase, time.perf_counter(), 0)._holds_margin:
-            return tf
     return None
 
 
@@ -313,7 +322,7 @@ def _polish_phase(mode: str, client, bc, spec, opts, guess, labels, start: Phase
             row_tol=POLISH_ROW_TOL,
             **labels,
         )
-        return r, f"min-torque {where}{_FROM_TORQUE if h is not None else ''}"
+        return r, f"min-torque {where}{_FROM_TORQUE if h is not None else ', SLSQP started from the identity'}"
     # a polish that wanders (SLSQP restarts its matrix at the identity; the dig at a binding grade has needed
     # 140 iterations from a start 1.5 % long) is cut short and the phase planned cold instead
     o = replace(o, maxiter=max(1, round(POLISH_MAXITER * opts.maxiter)))

@@ -275,6 +275,37 @@ def test_min_torque_polish_solves_with_the_polishs_stop(motion_library, monkeypa
     assert seen[0]["hessian"] is None  # no matrix: SLSQP's identity, as a cold min-torque solve
 
 
+def test_shorter_duration_check_passes_over_a_shape_the_machine_cannot_follow(motion_library):
+    """min-time's shorter-duration check time-scales the nearest plans' shapes on the task's end poses; one that
+    takes a stroke past its range (the evaluation raises) is no evidence and is passed over, not an error that
+    stops the query; the next shape is still judged (here one that holds every limit 1 % shorter)."""
+    from types import SimpleNamespace
+
+    import excavator_pin.librarypolish as lp
+    from excavator_pin.errors import ExcavatorPinError
+    from excavator_pin.spline import BoundaryConditions
+    from excavator_pin.transcription import _Problem
+
+    task = {"dig_x": 7.3, "truck_swing": 1.45}
+    script = motion_library._load_task_script(motion_library._task(task, None))[0]
+    gen = motion_library.query(**task)
+    k = [s.name for s in script.phases].index("return")
+    spec, ph = script.phases[k], gen.phases[k]
+    client = phase_client(motion_library.model, spec.name, script, spec.start, spec.end)
+    bc, opts = BoundaryConditions(spec.start, spec.end), script.options
+    good = np.asarray(ph.control_points, float)
+    bad = good.copy()
+    bad[3:-3, 1] = client.q_upper[1] + 0.5  # the boom cylinder 0.5 m past its longest stroke
+    prob = _Problem(client, bc, opts, opts.samples)
+    with pytest.raises(ExcavatorPinError):
+        prob.evaluate(bad[3:-3].reshape(-1), ph.tf, derivatives=False)
+    slow = SimpleNamespace(tf=1.3 * ph.tf, control_points=good)  # 1.3x the generated duration: feasible shorter
+    assert lp._shorter_feasible(client, bc, opts, slow, [bad], "return") is None
+    assert lp._shorter_feasible(client, bc, opts, slow, [bad, good], "return") == pytest.approx(
+        1.3 * ph.tf * (1 - opts.tf_tol)
+    )
+
+
 def test_library_without_matrices_still_loads_and_polishes(library_built, tmp_path):
     """A library built before the matrices were stored (no hessians.npz, no "hessians" in its index) loads,
     fits and polishes from the identity, exactly as a polish told to use no matrix."""
