@@ -39,3 +39,23 @@ def test_a_model_without_cycle_toml_suggests_draft_script(model_copy, tmp_path, 
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert "has no default motion script cycle.toml; give one with --script" in line
     assert f"excavator-pin draft-script --model {model_copy} --out {model_copy / 'cycle.toml'}" in line
+
+
+def test_plan_and_compare_refuse_an_out_inside_a_motion_library(tmp_path, capsys):
+    """A motion library's plan folders carry excavator-pin's marker, so `plan --out` into one would replace a
+    training plan without a word: an --out that is a library or inside one (a folder holding library.json
+    above it) is refused before anything is planned, and the folder is left as it was."""
+    lib = tmp_path / "lib"
+    plan = lib / "plans" / "min-time" / "abc"
+    plan.mkdir(parents=True)
+    (lib / "library.json").write_text("{}")
+    (plan / "entry.json").write_text('{"keep": true}')
+    for args, what in ((["plan"], "the plan"), (["plan", "--reserve", "auto"], "the plan")):
+        for out in (plan, lib):
+            assert main([*args, "--out", str(out), "--no-figures"]) == 2
+            err = capsys.readouterr().err
+            where = "is a motion library" if out == lib else f"is inside the motion library {lib.resolve()}"
+            assert f"--out {out}: {where}; write {what} to a folder of its own, outside any library" in err
+    assert (plan / "entry.json").read_text() == '{"keep": true}' and sorted(p.name for p in plan.iterdir()) == [
+        "entry.json"
+    ]

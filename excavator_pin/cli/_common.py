@@ -108,6 +108,18 @@ def _soil_option(option: str, value: str) -> None:
         raise ExcavatorPinError(f"{option} {text}" if text.startswith(value) else f"{option}: {text}") from None
 
 
+def _outside_libraries(out, what: str, error=ExcavatorPinError) -> None:
+    """Refuse an ``--out`` that is a motion library or inside one (a folder holding ``library.json``): its
+    plan, base and fit folders carry excavator-pin's marker, so they would be replaced without a word."""
+    from pathlib import Path
+
+    here = Path(out).resolve()
+    held = next((d for d in (here, *here.parents) if (d / "library.json").is_file()), None)
+    if held is not None:
+        where = "is a motion library" if held == here else f"is inside the motion library {held}"
+        raise error(f"--out {out}: {where}; write {what} to a folder of its own, outside any library")
+
+
 def _version() -> str:
     from ..provenance import package_version
 

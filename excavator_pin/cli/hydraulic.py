@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import MODEL_HELP
+from ._common import MODEL_HELP, _outside_libraries
 
 
 def _stroke_times(args: argparse.Namespace) -> int:
@@ -228,6 +228,7 @@ def plan_reserve_auto(args: argparse.Namespace) -> int:
         option = next((o for o, (name, v) in settings.items() if v is not None and str(exc).startswith(name)), "")
         raise ExcavatorPinError(f"{option}: {exc}" if option else str(exc)) from None
     out = Path(args.out)
+    _outside_libraries(out, "the plan")
     work = out.with_name(f"{out.name}.attempts")
 
     def say(text: str) -> None:

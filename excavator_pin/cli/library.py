@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from ..errors import ExcavatorPinError
-from ._common import PLAN_FILES, Interrupted, _version, _warn
+from ._common import PLAN_FILES, Interrupted, _outside_libraries, _version, _warn
 
 #: what a query folder holds besides a plan's files
 QUERY_FILES = (*PLAN_FILES, "script.toml", "soil.json", "terrain.*")
@@ -226,10 +226,7 @@ def _query(args: argparse.Namespace) -> int:
     from .planning import _failed_target, _holds_success, _print_cycle
 
     out = Path(args.out)
-    held = next((d for d in (out.resolve(), *out.resolve().parents) if (d / "library.json").is_file()), None)
-    if held is not None:  # its plan, base and fit folders carry excavator-pin's marker: replaceable otherwise
-        where = "is a motion library" if held == out.resolve() else f"is inside the motion library {held}"
-        raise LibraryError(f"--out {out}: {where}; write the query to a folder of its own, outside any library")
+    _outside_libraries(out, "the query", LibraryError)
     with StagedFolder(out, known=QUERY_FILES, marker=f"excavator-pin {_version()} library query") as stage:
         args.stage = stage
         lib = MotionLibrary.load(args.libdir)

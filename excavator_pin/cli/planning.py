@@ -13,6 +13,7 @@ from ._common import (
     MODEL_HELP,
     OPERATOR_FILES,
     PLAN_FILES,
+    _outside_libraries,
     _version,
 )
 
@@ -195,6 +196,7 @@ def _plan(args: argparse.Namespace) -> int:
 
         return plan_reserve_auto(args)
     out = Path(args.out)
+    _outside_libraries(out, "the plan")
     with StagedFolder(out, known=PLAN_FILES, marker=f"excavator-pin {_version()} plan") as stage:
         args.stage = stage
         model = load_model(args.model)
@@ -275,6 +277,7 @@ def _compare_operator(args: argparse.Namespace) -> int:
         raise ExcavatorPinError(
             f"--cycle: expected a whole number >= 0 (0 = the first complete cycle), got {args.cycle}"
         )
+    _outside_libraries(args.out, "the comparison")
     with StagedFolder(args.out, known=OPERATOR_FILES, marker=f"excavator-pin {_version()} compare-operator") as st:
         args.stage = st
         model = load_model(args.model)
