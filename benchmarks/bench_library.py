@@ -399,6 +399,9 @@ def main() -> int:
                     "polish_cpu_s": polish_cpu,
                     "polish_success": pol.success,
                     "polished_duration_s": pol.duration,
+                    # the squared-torque objective summed over the phases (what min-torque minimises)
+                    "polished_objective": sum(ph.objective for ph in pol.phases),
+                    "cold_objective": sum(ph.objective for ph in cold.phases),
                     "polish_failure": pol.failure or None,
                     "cold_s": cold_s,
                     "cold_cpu_s": cold_cpu,
@@ -439,6 +442,7 @@ def main() -> int:
             )
         both = [r for r in rows if r["polish_success"] and r["cold_success"]]
         gaps = [r["polished_duration_s"] / r["cold_duration_s"] - 1 for r in both]
+        obj_gaps = [r["polished_objective"] / r["cold_objective"] - 1 for r in both]
         gen_gaps = [r["generated_duration_s"] / r["cold_duration_s"] - 1 for r in rows if r["cold_success"]]
         ret_gaps = [
             r["retimed_duration_s"] / r["cold_duration_s"] - 1
@@ -506,6 +510,9 @@ def main() -> int:
             "polish_fails_where_cold_succeeds": sum(r["cold_success"] and not r["polish_success"] for r in rows),
             "duration_gap_median": statistics.median(gaps) if gaps else None,
             "duration_gap_max_abs": max(abs(x) for x in gaps) if gaps else None,
+            "objective_gap_median": statistics.median(obj_gaps) if obj_gaps else None,
+            "objective_gap_max": max(obj_gaps) if obj_gaps else None,
+            "objective_gap_min": min(obj_gaps) if obj_gaps else None,
             "polish_iterations_median": statistics.median(sum(r["polish_iterations"]) for r in rows),
             "polish_modes": dict(sorted(Counter(r["polish_mode"] for r in rows).items())),
             "polish_phases_planned_cold": sum(" cold" in x for r in rows for x in r["polish_solved"]),
