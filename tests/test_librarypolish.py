@@ -35,6 +35,14 @@ def _dense_check(motion_library, script, phases):
     return out
 
 
+def _task_setup(lib, task: dict):
+    """(group fit, its parameters, the task's script, per phase (start, end) poses, the generated cycle)."""
+    t = lib._task(task, None)
+    g, p = lib._group(t, False)
+    script = lib._load_task_script(t)[0]
+    return g, p, script, [(s.start, s.end) for s in script.phases], lib.query(**task)
+
+
 def test_polish_returns_only_verified_results(motion_library):
     """Polished = the planner's verdict on a held-out task: a success holds every limit on its dense grid,
     within 1 % of a cold plan's duration, and starts on the nearest plans' grid."""
@@ -163,11 +171,7 @@ def test_polish_starts_from_the_nearest_plans_matrix(motion_library, monkeypatch
     from excavator_pin.sqp import pack, unpack
 
     task = {"dig_x": 7.3, "truck_swing": 1.45}
-    t = motion_library._task(task, None)
-    g, p = motion_library._group(t, False)
-    script = motion_library._load_task_script(t)[0]
-    ends = [(s.start, s.end) for s in script.phases]
-    gen = motion_library.query(**task)
+    g, p, script, ends, gen = _task_setup(motion_library, task)
     default = motion_library._starts(g, p, ends, gen)
     assert [not d.hessians for d in default] == [s.name in lp.HESSIAN_SKIP for s in script.phases]
     monkeypatch.setattr(lp, "HESSIAN_SKIP", ())
@@ -257,11 +261,7 @@ def test_min_torque_polish_solves_with_the_polishs_stop(motion_library, monkeypa
 
     monkeypatch.setattr(lp, "solve_min_torque", spy)
     task = {"dig_x": 7.3, "truck_swing": 1.45}
-    t = motion_library._task(task, None)
-    g, p = motion_library._group(t, False)
-    script = motion_library._load_task_script(t)[0]
-    ends = [(s.start, s.end) for s in script.phases]
-    gen = motion_library.query(**task)
+    g, p, script, ends, gen = _task_setup(motion_library, task)
     k = [s.name for s in script.phases].index("return")
     spec, start = script.phases[k], motion_library._starts(g, p, ends, gen)[k]
     start.hessians = {}
