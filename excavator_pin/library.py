@@ -70,6 +70,12 @@ def _recheck_samples(opts, samples: int | None = None) -> int:
     return opts.dense_factor * (max(samples or 0, opts.samples) - 1) + 1
 
 
+def _unchecked(names: list[str], predicted: list) -> SimpleNamespace:
+    """Generated phases as a polish's start takes them (``phases``: phase, control points, tf), not re-checked."""
+    phases = [SimpleNamespace(phase=n, control_points=C, tf=tf) for n, (C, tf) in zip(names, predicted)]
+    return SimpleNamespace(phases=phases, success=None, duration=sum(tf for _, tf in predicted))
+
+
 #: the task parameters that must be > 0, as in a spec's [grid]
 _POSITIVE = ("dig_x", "dig_depth", "truck_distance")
 
@@ -341,11 +347,7 @@ class MotionLibrary:
             if polish and not (retime or dense):
                 # the polish starts from the generated phases and verifies its own result: the generated
                 # motion's re-check (about 6 ms, 5 % of a polish) would tell nothing that is returned
-                phases = [
-                    SimpleNamespace(phase=s.name, control_points=C, tf=tf)
-                    for s, (C, tf) in zip(script.phases, generated)
-                ]
-                result = SimpleNamespace(phases=phases, success=None, duration=sum(tf for _, tf in generated))
+                result = _unchecked([s.name for s in script.phases], generated)
             else:
                 result = self._recheck(task, script, generated, retime, grids)
             gen_time = time.perf_counter() - t0
@@ -414,12 +416,9 @@ class MotionLibrary:
             or not d.contains(p)
         ):
             return starts, task.mode
-        phases = [
-            SimpleNamespace(phase=ph.phase, control_points=C, tf=tf)
-            for ph, (C, tf) in zip(generated.phases, d.predict(p, ends))
-        ]
+        names = [ph.phase for ph in generated.phases]
         direct = polish_starts(
-            d, p, ends, SimpleNamespace(phases=phases), self.entries, POLISH_NEIGHBOURS, False, self._matrices
+            d, p, ends, _unchecked(names, d.predict(p, ends)), self.entries, POLISH_NEIGHBOURS, False, self._matrices
         )
         for s, own in zip(direct, starts):
             s.neighbours, s.source = own.neighbours, "the library's min-time-direct motion"

@@ -126,7 +126,7 @@ POLISH_MAXITER = 0.25
 #: all four; the dense re-check decides success as ever
 POLISH_RTOL = 1e-4
 #: how far above the optimisation grid's limit ``1 - margin`` a row of a polish's direct solves may end
-#: (``solve_min_time_direct(row_tol=...)``; a cold plan's: 1e-6): a hundredth of the default margin, a
+#: (the solvers' ``row_tol``; a cold plan's: 1e-6): a hundredth of the default margin, a
 #: tenth of :data:`~excavator_pin.recheck.OPT_TOL` (the package's own "holds the grid's limit"); success is
 #: still the dense re-check's (every limit to ``1 + RATIO_TOL`` on the 5x grid). At 1e-6 the polishes that
 #: took 15-50 iterations spent most of them bringing rows from 1e-5 .. 1e-3 above the limit to 1e-6, tf
@@ -138,10 +138,11 @@ POLISH_RTOL = 1e-4
 #: of the dig). The same tolerance for the stop and for screened-out rows: a screened-out row ending
 #: between the two tolerances would send the run back for it
 POLISH_ROW_TOL = 1e-4
-#: and the first step from the start counts as a change too (``rtol_from_start``): the dump's polish, whose
-#: generated start is at its optimum, ends after one iteration instead of two (30 held-out tasks: 60 -> 30
-#: dump iterations, the other phases' sums 351 / 194 / 209 -> 349 / 194 / 206, polish CPU median 0.093 ->
-#: 0.080 s; the same durations)
+#: the polish's stop, as the solvers take it (direct and min-torque alike): the relative stop, counted from the
+#: start too (``rtol_from_start``: the dump's polish, whose generated start is at its optimum, ends after one
+#: iteration instead of two; 30 held-out tasks: 60 -> 30 dump iterations, the other phases' sums 351 / 194 / 209
+#: -> 349 / 194 / 206, polish CPU median 0.093 -> 0.080 s; the same durations), and the rows' tolerance
+_POLISH_STOP = {"rtol": POLISH_RTOL, "rtol_from_start": True, "row_tol": POLISH_ROW_TOL}
 
 #: how many of the nearest training plans' BFGS matrices a polish starts from (their mean; 1 = the nearest's)
 HESSIAN_NEIGHBOURS = 1
@@ -317,9 +318,7 @@ def _polish_phase(mode: str, client, bc, spec, opts, guess, labels, start: Phase
             x0=x0,
             extra_samples=start.added_samples,
             hessian=h,
-            rtol=POLISH_RTOL,
-            rtol_from_start=True,
-            row_tol=POLISH_ROW_TOL,
+            **_POLISH_STOP,
             **labels,
         )
         return r, f"min-torque {where}{_FROM_TORQUE if h is not None else ', SLSQP started from the identity'}"
@@ -336,9 +335,7 @@ def _polish_phase(mode: str, client, bc, spec, opts, guess, labels, start: Phase
         options=o,
         x0=x0,
         hessian=h,
-        rtol=POLISH_RTOL,
-        rtol_from_start=True,
-        row_tol=POLISH_ROW_TOL,
+        **_POLISH_STOP,
         **labels,
     )
     o = replace(o, maxiter=opts.maxiter)

@@ -73,7 +73,7 @@ class SplineBasis:
         self.n, self.k = n, k
         s = np.ascontiguousarray(s, dtype=float)
         # the same basis on the same grid is built by every problem on it (a polish: 8 per cycle, about 6 ms)
-        self.knots, self.s, self.B0, self.B1, self.B2, self._E0, self._E1, self._E2 = _sampled(n, k, s.tobytes())
+        self.knots, self.s, self.B0, self.B1, self.B2 = _sampled(n, k, s.tobytes())
         self.fixed = np.array([0, 1, 2, n - 3, n - 2, n - 1])
         # per end, the inverse of the basis and its two derivatives there in the end's three control points
         self._end_inverse = _end_inverses(n, k)
@@ -104,10 +104,9 @@ class SplineBasis:
 @lru_cache(maxsize=32)
 def _end_inverses(n: int, k: int) -> tuple[np.ndarray, np.ndarray]:
     """Per end (start, end), the (3, 3) inverse mapping (q, dq/ds, d2q/ds2) there to its three control points."""
-    *_, E0, E1, E2 = _sampled(n, k, np.zeros(0).tobytes())
+    _, _, E0, E1, E2 = _sampled(n, k, np.array([0.0, 1.0]).tobytes())  # the basis at the two ends
     out = []
-    for side, cols in enumerate(((0, 1, 2), (n - 3, n - 2, n - 1))):
-        cols = list(cols)
+    for side, cols in enumerate(([0, 1, 2], [n - 3, n - 2, n - 1])):
         inv = np.linalg.inv(np.stack([E0[side, cols], E1[side, cols], E2[side, cols]]))
         inv.setflags(write=False)
         out.append(inv)
@@ -116,14 +115,12 @@ def _end_inverses(n: int, k: int) -> tuple[np.ndarray, np.ndarray]:
 
 @lru_cache(maxsize=128)
 def _sampled(n: int, k: int, s_bytes: bytes) -> tuple[np.ndarray, ...]:
-    """Knots, samples, the basis and its two derivatives at the samples, and at the ends (read-only arrays)."""
+    """Knots, samples, and the basis and its two derivatives at the samples (read-only arrays)."""
     inner = np.linspace(0.0, 1.0, n - k + 1)[1:-1]
     knots = np.concatenate([np.zeros(k + 1), inner, np.ones(k + 1)])
     s = np.frombuffer(s_bytes, dtype=float).copy()
     spl = BSpline(knots, np.eye(n), k, extrapolate=False)
-    d1, d2 = spl.derivative(1), spl.derivative(2)
-    ends = np.array([0.0, 1.0])  # end values of the basis and its derivatives (for the boundary conditions)
-    out = (knots, s, *(np.nan_to_num(f(x)) for x in (s, ends) for f in (spl, d1, d2)))
+    out = (knots, s, *(np.nan_to_num(f(s)) for f in (spl, spl.derivative(1), spl.derivative(2))))
     for a in out:
         a.setflags(write=False)
     return out
