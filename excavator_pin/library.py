@@ -335,7 +335,7 @@ class MotionLibrary:
             g, p = self._group(task, extrapolate)
             script = self._fast_task_script(task)  # a polish loads the full script only if a cold start needs it
             ends = [(s.start, s.end) for s in script.phases]
-            generated = g.predict(p, ends)
+            generated = self._predict(g, p, ends)
             if retime and task.mode == "min-torque":
                 raise LibraryError(
                     "retime=True / --retime: a min-torque motion keeps the script's durations; it cannot be slowed "
@@ -418,11 +418,26 @@ class MotionLibrary:
             return starts, task.mode
         names = [ph.phase for ph in generated.phases]
         direct = polish_starts(
-            d, p, ends, _unchecked(names, d.predict(p, ends)), self.entries, POLISH_NEIGHBOURS, False, self._matrices
+            d,
+            p,
+            ends,
+            _unchecked(names, self._predict(d, p, ends)),
+            self.entries,
+            POLISH_NEIGHBOURS,
+            False,
+            self._matrices,
         )
         for s, own in zip(direct, starts):
             s.neighbours, s.source = own.neighbours, "the library's min-time-direct motion"
         return direct, d.mode
+
+    def _predict(self, g: GroupFit, p: np.ndarray, ends: list) -> list:
+        """``g.predict(p, ends)`` with the control points clipped to the strokes' (and swing's) ranges, as the
+        planner bounds its own: an interpolated control point can land just outside (1e-6 m on the 20 t
+        machine), and the motion then cannot be evaluated at all; inside, the spline stays in range (its
+        convex hull)."""
+        lo, hi = self.model.qa_lower, self.model.qa_upper
+        return [(np.clip(C, lo, hi), tf) for C, tf in g.predict(p, ends)]
 
     def _matrices(self, key: str) -> dict:
         """A training plan's final BFGS matrices by (phase, formulation) (cached; {} for a plan folder

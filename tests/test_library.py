@@ -527,6 +527,40 @@ def test_a_generated_motion_says_nothing_was_minimised_for_it(motion_library, tm
     assert pol.minimised() == {"quantity": "cycle duration", "value": pol.duration, "unit": "s"}
 
 
+def test_generated_control_points_are_kept_in_the_strokes_ranges(motion_library, monkeypatch):
+    """An interpolated control point can land just outside a stroke's range (1e-6 m on the 20 t machine): the
+    motion then could not be evaluated at all and the query (and its polish) stopped with LoopClosureError.
+    The query clips the control points to the ranges, as the planner bounds its own; it then generates (and
+    polishes) as ever."""
+    from excavator_pin.errors import LoopClosureError
+    from excavator_pin.libraryfit import GroupFit
+
+    task = {"dig_x": 7.3, "truck_swing": 1.45}
+    real = GroupFit.predict
+    hi = motion_library.model.qa_upper
+
+    def outside(self, p, ends):
+        out = real(self, p, ends)
+        C, tf = out[-1]  # the return: its boom cylinder's free control points 1 mm past its longest stroke
+        C = C.copy()
+        C[3:-3, 1] = hi[1] + 1e-3
+        return [*out[:-1], (C, tf)]
+
+    monkeypatch.setattr(GroupFit, "predict", outside)
+    script = motion_library._load_task_script(motion_library._task(task, None))[0]
+    spec = script.phases[-1]
+    client = phase_client(motion_library.model, spec.name, script, spec.start, spec.end)
+    g, p = motion_library._group(motion_library._task(task, None), False)
+    C = outside(g, p, [(s.start, s.end) for s in script.phases])[-1][0]
+    with pytest.raises(LoopClosureError):  # a pose at such a control point cannot be evaluated at all
+        client.evaluate(C[3:4], np.zeros((1, 4)), np.zeros((1, 4)), False)
+    gen = motion_library.query(**task)
+    assert all(np.all(np.asarray(ph.control_points) <= hi + 1e-12) for ph in gen.phases)
+    assert np.allclose(np.asarray(gen.phases[-1].control_points)[3:-3, 1], hi[1])
+    pol = motion_library.query(**task, polish=True)
+    assert pol.success
+
+
 def test_numpy_numbers_and_a_path_soil_are_a_task_and_other_types_are_named(motion_library):
     """np.float32 / np.int64 parameters were refused as 'expected a finite number' (not Python floats or ints),
     and soil=3 ended in a TypeError from pathlib."""
