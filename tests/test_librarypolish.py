@@ -389,7 +389,7 @@ def test_min_time_polish_starts_from_the_direct_plans_where_the_library_has_them
     starts, start_mode = motion_library._polish_starts(task, mt, p, ends, gen)
     assert start_mode == "min-time-direct"
     own = motion_library._starts(mt, p, ends, gen)
-    for s, (C, tf), o, ph in zip(starts, d.predict(p, ends), own, gen.phases):
+    for s, (C, tf), o, ph in zip(starts, motion_library._predict(d, p, ends), own, gen.phases):
         assert np.array_equal(s.control_points, C) and s.tf == tf
         assert not np.allclose(s.control_points, ph.control_points)  # not the min-time group's motion
         assert s.source == "the library's min-time-direct motion"
